@@ -1,0 +1,56 @@
+"""The ``hdrnet`` console script.
+
+    hdrnet fit|validate|test|predict -c configs/....yaml   (LightningCLI)
+    hdrnet synth --output DIR ...                         (synthetic clip with ground truth)
+    hdrnet reconstruct INPUT --exposures=-2,1 --output DIR (HDR from footage)
+"""
+
+from __future__ import annotations
+
+import sys
+
+__all__ = ["main", "HDRNetCLI"]
+
+_SUBCOMMANDS = {
+    "synth": "hdrnet.data.synth_cli",
+    "reconstruct": "hdrnet.reconstruct_cli",
+}
+
+
+def _lightning_cli(args: list[str]) -> int:
+    from lightning.pytorch.cli import LightningCLI
+
+    from hdrnet.data.datamodule import HDRVideoDataModule
+    from hdrnet.module import HDRVideoModule
+
+    class HDRNetCLI(LightningCLI):
+        def add_arguments_to_parser(self, parser) -> None:  # noqa: ANN001
+            parser.link_arguments("data.exposures", "model.net.init_args.num_exposures",
+                                  compute_fn=lambda e: len(e))
+
+    HDRNetCLI(
+        HDRVideoModule,
+        HDRVideoDataModule,
+        args=args,
+        save_config_kwargs={"overwrite": True},
+        trainer_defaults={
+            "logger": {"class_path": "lightning.pytorch.loggers.CSVLogger",
+                       "init_args": {"save_dir": "runs"}},
+        },
+        auto_configure_optimizers=False,
+    )
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = list(sys.argv[1:] if argv is None else argv)
+    if args and args[0] in _SUBCOMMANDS:
+        import importlib
+
+        module = importlib.import_module(_SUBCOMMANDS[args[0]])
+        return int(module.main(args[1:]) or 0)
+    return _lightning_cli(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

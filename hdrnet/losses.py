@@ -1,0 +1,135 @@
+"""Training losses: the seed's energy terms (Eq. 1-3) and an HDR loss against ground truth, each a
+named, weighted term.
+
+Terms (weights are constructor arguments, set in the config; a weight of 0 skips a term):
+    hdr        L1 between μ-law tone-mapped prediction and ground truth (DESIGN.md).
+    missing    L1 between each reconstructed exposure L and the true missing exposure of the same
+               instant, where the data has it (synthetic data does).
+    ec_grad    E_c, first part (Eq. 2): α-weighted squared distance between the gradients of the
+               reference F_n (exposure-matched to L) and L; α = both well exposed.
+    ec_motion  E_c, second part: β-weighted motion between F_n and L, measured by the same flow
+               CNN; β = reliability of that flow (forward-backward consistent).
+    et         E_t (Eq. 3): distance between L and its same-exposure neighbours warped onto the
+               reference, outside occlusions.
+    flow       multi-scale end-point error against ground-truth flow, where the data has it.
+"""
+
+from __future__ import annotations
+
+import torch
+from kornia.filters import spatial_gradient
+from torch import Tensor, nn
+
+from hdrnet.camera import mu_law, normalize_hdr, well_exposedness
+from hdrnet.models.network import CANONICAL, HDRNet
+from hdrnet.models.occlusion import occlusion_mask
+
+__all__ = ["HDRLoss"]
+
+#: Charbonnier ε (robust L1), as in PWC-Net / UnFlow photometric losses
+CHARBONNIER_EPS = 1e-3
+
+
+def _charbonnier(x: Tensor) -> Tensor:
+    return (x.pow(2) + CHARBONNIER_EPS**2).sqrt()
+
+
+class HDRLoss(nn.Module):
+    """Weighted sum of the named terms; ``forward`` returns a dict with each term and ``loss``.
+
+    Args:
+        hdr, missing, ec_grad, ec_motion, et, flow: term weights.
+        flow_level_weights: weights of the flow pyramid levels, coarsest first; every level is
+            upsampled and scored in full-resolution pixels, so the finest weighs most.
+        well_exposed_sigma: σ of the well-exposedness weight in α (Mertens et al.: 0.2).
+    """
+
+    def __init__(self, hdr: float = 1.0, missing: float = 0.5, ec_grad: float = 1.0,
+                 ec_motion: float = 0.01, et: float = 0.1, flow: float = 0.01,
+                 flow_level_weights: tuple[float, ...] = (0.1, 0.2, 0.3, 0.4),
+                 well_exposed_sigma: float = 0.2) -> None:
+        super().__init__()
+        self.weights = {"hdr": hdr, "missing": missing, "ec_grad": ec_grad,
+                        "ec_motion": ec_motion, "et": et, "flow": flow}
+        self.flow_level_weights = list(flow_level_weights)
+        self.well_exposed_sigma = well_exposed_sigma
+
+    @property
+    def needs_flow_levels(self) -> bool:
+        return self.weights["flow"] > 0
+
+    def forward(self, out: dict, batch: dict, net: HDRNet) -> dict[str, Tensor]:
+        """Args:
+            out: the network's outputs (see :meth:`HDRNet.reconstruct`).
+            batch: the data (``ldr``, ``lin``, ``ev``, ``hdr``; optionally ``oracle_lin``,
+                ``flow_ref_to``, ``flow_to_ref``, ``occ_ref_to``, ``has_flow``).
+            net: the network, whose flow CNN measures the E_c motion term.
+        """
+        terms: dict[str, Tensor] = {}
+        ev_min = batch["ev"].amin(1)
+        pred_t = mu_law(normalize_hdr(out["hdr"], ev_min))
+        gt_t = mu_law(normalize_hdr(batch["hdr"], ev_min))
+        terms["hdr"] = (pred_t - gt_t).abs().mean()
+
+        missing = out["missing"]  # [B, k, 3, H, W] canonical codes
+        flat = missing.flatten(0, 1)
+        if "oracle_lin" in batch:
+            target = CANONICAL.forward(batch["oracle_lin"]).flatten(0, 1)
+            terms["missing"] = (flat - target).abs().mean()
+        terms["ec_grad"] = self._ec_grad(out["ref_matched"].flatten(0, 1), flat)
+        if self.weights["ec_motion"] > 0:
+            terms["ec_motion"] = self._ec_motion(out, batch, net)
+        terms["et"] = self._et(out)
+        if self.needs_flow_levels and "flow_levels_ref_to" in out and "flow_ref_to" in batch:
+            terms["flow"] = self._flow(out, batch)
+        total = sum(self.weights[name] * value for name, value in terms.items())
+        terms["loss"] = total
+        return terms
+
+    def _ec_grad(self, ref_matched: Tensor, missing: Tensor) -> Tensor:
+        """α d(∇F_n, ∇L): gradients compared where both are well exposed."""
+        alpha = (well_exposedness(ref_matched, self.well_exposed_sigma)
+                 * well_exposedness(missing, self.well_exposed_sigma)).detach()
+        g_ref = spatial_gradient(ref_matched)  # [B, 3, 2, H, W]
+        g_l = spatial_gradient(missing)
+        d = (g_ref - g_l).pow(2).sum(2)  # [B, 3, H, W]
+        return (alpha * d).mean()
+
+    def _ec_motion(self, out: dict, batch: dict, net: HDRNet) -> Tensor:
+        """β m(F_n, L): the flow CNN between the reference and L should find no motion."""
+        b, k = out["missing_ev"].shape
+        c = batch["ev"].shape[1] // 2
+        ev_ref = batch["ev"][:, c].repeat(k)
+        ev_l = out["missing_ev"].transpose(0, 1).flatten()
+        lin_ref = batch["lin"][:, c].repeat(k, 1, 1, 1)
+        ldr_ref = batch["ldr"][:, c].repeat(k, 1, 1, 1)
+        code_l = out["missing"].transpose(0, 1).flatten(0, 1)
+        lin_l = CANONICAL.inverse(code_l)
+        f_rl, f_lr, _ = net.pair_flows(lin_ref, ev_ref, ldr_ref, lin_l, ev_l, code_l)
+        beta = (1.0 - occlusion_mask(f_rl, f_lr)).detach()
+        return (beta * _charbonnier(f_rl).sum(1, keepdim=True)).mean()
+
+    def _et(self, out: dict) -> Tensor:
+        """E_t: L against its same-exposure neighbours warped onto the reference, where visible."""
+        missing = out["missing"].unsqueeze(2)  # [B, k, 1, 3, H, W]
+        vis = 1.0 - out["occlusion"]  # [B, k, 2, 1, H, W]
+        d = _charbonnier(missing - out["warped"]) * vis
+        return d.sum() / (vis.sum() * 3).clamp_min(1.0)
+
+    def _flow(self, out: dict, batch: dict) -> Tensor:
+        """Multi-scale EPE of the reference<->neighbour flows (both directions)."""
+        has = batch.get("has_flow")
+        valid = torch.ones_like(batch["ev"][:, 0]) if has is None else has.to(batch["ev"].dtype)
+        if valid.sum() == 0:
+            return batch["ev"].new_zeros(())
+        n = batch["ev"].shape[1]
+        c = n // 2
+        idx = [i for i in range(n) if i != c]
+        total = batch["ev"].new_zeros(())
+        for key in ("ref_to", "to_ref"):
+            gt = batch[f"flow_{key}"][:, idx]  # [B, N-1, 2, H, W]
+            for w, level in zip(self.flow_level_weights, out[f"flow_levels_{key}"]):
+                err = (level[:, idx] - gt).pow(2).sum(2).add(1e-8).sqrt()  # [B, N-1, H, W]
+                per_sample = err.flatten(1).mean(1)
+                total = total + w * (per_sample * valid).sum() / valid.sum()
+        return total / 2

@@ -1,0 +1,139 @@
+"""The refinement head (the learned stand-in for minimising the seed's Eq. 1) and the merge head.
+
+Both run a small U-Net at reduced resolution (``scale``) and output per-pixel blend weights
+(softmax over candidates, added to a hand-made prior so that an untrained head already does the
+classical thing) plus a bounded residual; weights are upsampled and applied at full resolution,
+so detail comes from the full-resolution candidates.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor, nn
+
+from hdrnet.models.layers import conv, crop_to, downsample, pad_to_multiple, upsample_to
+
+__all__ = ["HeadUNet", "RefineHead", "MergeHead"]
+
+#: bound of the refinement residual, in canonical code values
+REFINE_RESIDUAL = 0.05
+#: bound of the merge residual, as a log-gain on HDR (exp(±0.25) = -22 % .. +28 %)
+MERGE_RESIDUAL = 0.25
+#: floor of prior weights, keeps log finite
+PRIOR_EPS = 1e-4
+
+
+class HeadUNet(nn.Module):
+    """Three-level U-Net: (B, cin, h, w) -> (B, cout, h, w); h, w padded to a multiple of 4."""
+
+    def __init__(self, cin: int, cout: int, channels: tuple[int, int, int] = (24, 32, 48)) -> None:
+        super().__init__()
+        c0, c1, c2 = channels
+        self.enc0 = conv(cin, c0)
+        self.enc1 = nn.Sequential(conv(c0, c1, 2), conv(c1, c1))
+        self.enc2 = nn.Sequential(conv(c1, c2, 2), conv(c2, c2))
+        self.dec1 = conv(c2 + c1, c1)
+        self.dec0 = conv(c1 + c0, c0)
+        self.out = nn.Conv2d(c0, cout, 3, 1, 1)
+        nn.init.zeros_(self.out.weight)  # start from the prior
+        nn.init.zeros_(self.out.bias)
+
+    def forward(self, x: Tensor) -> Tensor:
+        x, size = pad_to_multiple(x, 4)
+        e0 = self.enc0(x)
+        e1 = self.enc1(e0)
+        e2 = self.enc2(e1)
+        d1 = self.dec1(torch.cat([upsample_to(e2, e1.shape[-2:]), e1], 1))
+        d0 = self.dec0(torch.cat([upsample_to(d1, e0.shape[-2:]), e0], 1))
+        return crop_to(self.out(d0), size)
+
+
+def _blend(logits: Tensor, candidates: Tensor) -> Tensor:
+    """Softmax-weighted sum. logits (B, M, H, W), candidates (B, M, C, H, W) -> (B, C, H, W)."""
+    w = torch.softmax(logits, dim=1).unsqueeze(2)
+    return (w * candidates).sum(1)
+
+
+class RefineHead(nn.Module):
+    """Reconstructs one missing exposure L from two occlusion-fixed warped neighbours of that
+    exposure and the reference matched to it (all in canonical codes).
+
+    Candidates: warp a, warp b, reference matched. Prior: each warp weighted by its visibility;
+    the matched reference only where both warps are occluded.
+
+    Args:
+        scale: the head runs at 1/scale of the frame.
+        channels: U-Net channels.
+    """
+
+    num_inputs = 12  # ref matched 3 + two warps 6 + two masks 2 + EV gap 1
+
+    def __init__(self, scale: int = 2, channels: tuple[int, int, int] = (24, 32, 48)) -> None:
+        super().__init__()
+        self.scale = scale
+        self.net = HeadUNet(self.num_inputs, 3 + 3, channels)
+
+    def forward(self, ref_matched: Tensor, warp_a: Tensor, warp_b: Tensor, occ_a: Tensor,
+                occ_b: Tensor, ev_gap: Tensor, learned: bool = True) -> Tensor:
+        """All images (B, C, H, W) in canonical codes; masks (B, 1, H, W); ev_gap (B,) = EV of
+        the missing exposure minus the reference's. ``learned=False`` uses the prior alone.
+
+        Returns:
+            L, (B, 3, H, W) canonical codes in [0, 1].
+        """
+        prior = torch.cat([
+            torch.log(1.0 - occ_a + PRIOR_EPS),
+            torch.log(1.0 - occ_b + PRIOR_EPS),
+            torch.log(occ_a * occ_b + PRIOR_EPS),
+        ], 1)  # [B, 3, H, W]
+        candidates = torch.stack([warp_a, warp_b, ref_matched], 1)  # [B, 3, 3, H, W]
+        if not learned:
+            return _blend(prior, candidates)
+        size = ref_matched.shape[-2:]
+        x = torch.cat([ref_matched, warp_a, warp_b, occ_a, occ_b,
+                       ev_gap.view(-1, 1, 1, 1).expand_as(occ_a) / 4.0], 1)
+        x, _ = pad_to_multiple(x, self.scale)
+        out = crop_to(upsample_to(self.net(downsample(x, self.scale)), x.shape[-2:]), size)
+        logits, residual = out[:, :3], out[:, 3:]
+        blended = _blend(prior + logits, candidates)
+        return (blended + REFINE_RESIDUAL * torch.tanh(residual)).clamp(0.0, 1.0)
+
+
+class MergeHead(nn.Module):
+    """Per-pixel weights over linear HDR candidates plus a bounded residual -> HDR (EV-0 units).
+
+    Args:
+        num_exposures: K; candidates are the reference, the K-1 reconstructed exposures and
+            the 2(K-1) warped neighbours.
+        scale: the head runs at 1/scale of the frame.
+    """
+
+    def __init__(self, num_exposures: int = 2, scale: int = 2,
+                 channels: tuple[int, int, int] = (24, 32, 48)) -> None:
+        super().__init__()
+        k = num_exposures - 1
+        self.num_candidates = 1 + 3 * k
+        self.scale = scale
+        # ref 3 + L codes 3k + masks 2k + EV gaps k
+        self.net = HeadUNet(3 + 6 * k, self.num_candidates + 3, channels)
+
+    def forward(self, hdrs: Tensor, prior: Tensor, features: Tensor,
+                learned: bool = True) -> Tensor:
+        """
+        Args:
+            hdrs: (B, M, 3, H, W) linear HDR candidates.
+            prior: (B, M, H, W) prior weights in [0, 1].
+            features: (B, F, H, W) inputs of the head.
+            learned: False uses the prior alone (a classical weighted merge).
+
+        Returns:
+            (B, 3, H, W) HDR, >= 0.
+        """
+        logits = torch.log(prior + PRIOR_EPS)
+        if not learned:
+            return _blend(logits, hdrs)
+        size = features.shape[-2:]
+        x, _ = pad_to_multiple(features, self.scale)
+        out = crop_to(upsample_to(self.net(downsample(x, self.scale)), x.shape[-2:]), size)
+        merged = _blend(logits + out[:, : self.num_candidates], hdrs)
+        return merged * torch.exp(MERGE_RESIDUAL * torch.tanh(out[:, self.num_candidates:]))

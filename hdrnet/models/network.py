@@ -1,0 +1,286 @@
+"""The whole graph (seed Fig. 3): flow CNN -> kornia warps -> occlusion masks and fixing ->
+refinement of the missing exposure(s) -> merge to HDR. Training, testing and inference all run
+this one forward.
+
+Window convention: a sample holds N = 2K - 1 consecutive frames of a K-exposure cycle with the
+reference at c = N // 2. The missing exposure at cycle distance d (d = 1..K-1, the exposure of
+frame c-d) is seen by the two neighbours c-d and c+K-d; for K = 2 that is (c-1, c+1), for K = 3
+(c-1, c+2) and (c-2, c+1).
+
+Canonical codes: the heads see linear values re-encoded by a fixed gamma 2.2 curve, so they work
+whatever the camera's response (the caller linearises with the real response).
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor, nn
+
+from hdrnet.camera import GammaResponse, hat_weight
+from hdrnet.models.flow_net import MultiExposureFlowNet
+from hdrnet.models.heads import MergeHead, RefineHead
+from hdrnet.models.layers import crop_to, downsample, pad_to_multiple
+from hdrnet.models.occlusion import fill_occlusions, occlusion_mask
+from hdrnet.models.warp import backward_warp, resize_flow
+
+__all__ = ["HDRNet", "CANONICAL", "group_offsets"]
+
+#: the fixed curve of the heads' canonical codes
+CANONICAL = GammaResponse(2.2)
+#: merge prior: a tiny weight for the darker candidates, so that where every candidate is
+#: saturated the darkest one (which clips highest) wins
+DARK_TIE_BREAK = 1e-3
+#: smallest frame side the graph accepts
+MIN_SIZE = 32
+
+
+def group_offsets(num_exposures: int) -> list[tuple[int, int]]:
+    """Offsets (from the reference) of the two neighbours of each missing exposure d=1..K-1."""
+    return [(-d, num_exposures - d) for d in range(1, num_exposures)]
+
+
+class HDRNet(nn.Module):
+    """HDR video reconstruction network for K alternating exposures.
+
+    Args:
+        num_exposures: K, the length of the exposure cycle (2 or 3).
+        flow_scale: the flow CNN runs at 1/flow_scale of the frame (power of two).
+        exposure_matched: True feeds the flow CNN the darker frame gain-matched to the brighter
+            one's EV (the standard of current HDR video methods); False feeds raw codes, as the
+            seed's CNN-only flow does.
+        feature_channels, fusion_channels, max_displacement: flow CNN sizes
+            (see :class:`MultiExposureFlowNet`).
+        head_scale, head_channels: refinement and merge heads' resolution (1/head_scale) and
+            U-Net widths.
+        occlusion_fixing: fill occluded warps from the other neighbour (switchable at run time).
+        refinement: use the learned refinement and merge heads; False uses their priors alone
+            (visibility-weighted warps, a hat-weighted merge), for ablations (switchable).
+
+    Shape:
+        forward(ldr (B, N, 3, H, W) codes, ev (B, N), lin (B, N, 3, H, W) linear) -> dict with
+        ``hdr`` (B, 3, H, W) in EV-0 units and the intermediate results.
+    """
+
+    def __init__(
+        self,
+        num_exposures: int = 2,
+        flow_scale: int = 2,
+        exposure_matched: bool = True,
+        feature_channels: tuple[int, int, int] = (16, 32, 48),
+        fusion_channels: tuple[int, int] = (64, 96),
+        max_displacement: int = 4,
+        head_scale: int = 2,
+        head_channels: tuple[int, int, int] = (24, 32, 48),
+        occlusion_fixing: bool = True,
+        refinement: bool = True,
+    ) -> None:
+        super().__init__()
+        if num_exposures not in (2, 3):
+            raise ValueError(f"num_exposures must be 2 or 3, got {num_exposures}")
+        if flow_scale < 1 or flow_scale & (flow_scale - 1):
+            raise ValueError(f"flow_scale must be a power of two, got {flow_scale}")
+        self.config = {
+            "num_exposures": int(num_exposures),
+            "flow_scale": int(flow_scale),
+            "exposure_matched": bool(exposure_matched),
+            "feature_channels": [int(c) for c in feature_channels],
+            "fusion_channels": [int(c) for c in fusion_channels],
+            "max_displacement": int(max_displacement),
+            "head_scale": int(head_scale),
+            "head_channels": [int(c) for c in head_channels],
+            "occlusion_fixing": bool(occlusion_fixing),
+            "refinement": bool(refinement),
+        }
+        self.num_exposures = num_exposures
+        self.flow_scale = flow_scale
+        self.exposure_matched = exposure_matched
+        self.occlusion_fixing = occlusion_fixing
+        self.refinement = refinement
+        self.flow_net = MultiExposureFlowNet(tuple(feature_channels), tuple(fusion_channels),
+                                             max_displacement)
+        self.refine = RefineHead(head_scale, tuple(head_channels))
+        self.merge = MergeHead(num_exposures, head_scale, tuple(head_channels))
+
+    # ------------------------------------------------------------------ properties
+    @property
+    def frames_per_sample(self) -> int:
+        return 2 * self.num_exposures - 1
+
+    @property
+    def stride(self) -> int:
+        """Frames are padded internally to multiples of this."""
+        return self.flow_net.stride * self.flow_scale
+
+    # ------------------------------------------------------------------ flow
+    def flow_inputs(self, lin_a: Tensor, ev_a: Tensor, ldr_a: Tensor, lin_b: Tensor,
+                    ev_b: Tensor, ldr_b: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        """The two images the flow CNN sees for a pair, and which of them is the darker.
+
+        Exposure-matched: the darker frame gained up to the brighter one's EV and clipped, both
+        in canonical codes. CNN-only: the raw codes.
+        """
+        a_is_dark = ev_a <= ev_b  # [B]
+        if not self.exposure_matched:
+            return ldr_a, ldr_b, a_is_dark
+        gain_a = torch.exp2((ev_b - ev_a).clamp_min(0.0)).view(-1, 1, 1, 1)
+        gain_b = torch.exp2((ev_a - ev_b).clamp_min(0.0)).view(-1, 1, 1, 1)
+        img_a = CANONICAL.forward((lin_a * gain_a).clamp(0.0, 1.0))
+        img_b = CANONICAL.forward((lin_b * gain_b).clamp(0.0, 1.0))
+        return img_a, img_b, a_is_dark
+
+    def pair_flows(self, lin_a: Tensor, ev_a: Tensor, ldr_a: Tensor, lin_b: Tensor, ev_b: Tensor,
+                   ldr_b: Tensor, levels: bool = False) -> tuple[Tensor, Tensor, list[Tensor]]:
+        """Flows a->b and b->a of a pair of frames, in one batched pass.
+
+        Args:
+            lin_*, ldr_*: (B, 3, H, W) linear values and codes; ev_*: (B,).
+            levels: also return every pyramid level upsampled to full resolution (for the
+                multi-scale flow loss).
+
+        Returns:
+            flow_ab, flow_ba (B, 2, H, W) in pixels; the levels [(2B, 2, H, W)] coarsest first,
+            a->b in the first B rows, b->a in the rest (empty unless ``levels``).
+        """
+        size = lin_a.shape[-2:]
+        img_a, img_b, a_is_dark = self.flow_inputs(lin_a, ev_a, ldr_a, lin_b, ev_b, ldr_b)
+        imgs, _ = pad_to_multiple(torch.cat([img_a, img_b], 0), self.stride)  # [2B, 3, Hp, Wp]
+        padded = imgs.shape[-2:]
+        small = downsample(imgs, self.flow_scale)
+        feats = self.flow_net.encode(small, torch.cat([a_is_dark, ~a_is_dark]))
+        b = lin_a.shape[0]
+        swapped = [torch.cat([f[b:], f[:b]], 0) for f in feats]
+        pyramid = self.flow_net.decode(feats, swapped)  # rows: a->b, then b->a
+        flow = crop_to(resize_flow(pyramid[-1], padded), size)
+        full = [crop_to(resize_flow(p, padded), size) for p in pyramid] if levels else []
+        return flow[:b], flow[b:], full
+
+    # ------------------------------------------------------------------ graph
+    def forward(self, ldr: Tensor, ev: Tensor, lin: Tensor, flow_levels: bool = False
+                ) -> dict[str, Tensor | list[Tensor]]:
+        """Reconstruct the HDR frame of the reference (window centre).
+
+        Args:
+            ldr: (B, N, 3, H, W) codes in [0, 1], N = 2K - 1.
+            ev: (B, N) EVs.
+            lin: (B, N, 3, H, W) linearised codes (the camera response's inverse).
+            flow_levels: also return the flow pyramid (full resolution) for the flow loss.
+        """
+        self.check_inputs(ldr, ev, lin)
+        b, n = ldr.shape[:2]
+        c = n // 2
+        others = [i for i in range(n) if i != c]
+        m = len(others)
+
+        def rep(x: Tensor) -> Tensor:  # the reference repeated for every neighbour
+            return x[:, c].repeat(m, *([1] * (x.ndim - 2)))
+
+        def nbs(x: Tensor) -> Tensor:  # the neighbours stacked along the batch, neighbour-major
+            return x[:, others].transpose(0, 1).reshape(m * b, *x.shape[2:])
+
+        f_ref_to, f_to_ref, levels = self.pair_flows(
+            rep(lin), rep(ev), rep(ldr), nbs(lin), nbs(ev), nbs(ldr), levels=flow_levels)
+
+        def per_frame(f: Tensor) -> Tensor:  # [m*B, 2, H, W] -> [B, N, 2, H, W], zero at c
+            f = f.reshape(m, b, *f.shape[1:]).transpose(0, 1)
+            return torch.cat([f[:, :c], torch.zeros_like(f[:, :1]), f[:, c:]], 1)
+
+        out = self.reconstruct(ldr, ev, lin, per_frame(f_ref_to), per_frame(f_to_ref))
+        if flow_levels:
+            out["flow_levels_ref_to"] = [per_frame(lv[: m * b]) for lv in levels]
+            out["flow_levels_to_ref"] = [per_frame(lv[m * b:]) for lv in levels]
+        return out
+
+    def check_inputs(self, ldr: Tensor, ev: Tensor, lin: Tensor) -> None:
+        n = self.frames_per_sample
+        if ldr.ndim != 5 or ldr.shape[1] != n or ldr.shape[2] != 3:
+            raise ValueError(f"this network takes {n} frames for {self.num_exposures} exposures: "
+                             f"ldr must be (B, {n}, 3, H, W), got {tuple(ldr.shape)}")
+        if lin.shape != ldr.shape:
+            raise ValueError(f"lin {tuple(lin.shape)} must match ldr {tuple(ldr.shape)}")
+        if ev.shape != ldr.shape[:2]:
+            raise ValueError(f"ev must be (B, {n}), got {tuple(ev.shape)}")
+        if min(ldr.shape[-2:]) < MIN_SIZE:
+            raise ValueError(f"frames must be at least {MIN_SIZE}x{MIN_SIZE} px, "
+                             f"got {ldr.shape[-1]}x{ldr.shape[-2]}")
+
+    def reconstruct(self, ldr: Tensor, ev: Tensor, lin: Tensor, flow_ref_to: Tensor,
+                    flow_to_ref: Tensor) -> dict[str, Tensor]:
+        """Warp, fix occlusions, refine and merge, given the flows.
+
+        Args:
+            ldr, lin: (B, N, 3, H, W); ev: (B, N).
+            flow_ref_to: (B, N, 2, H, W) flows from the reference to each frame.
+            flow_to_ref: (B, N, 2, H, W) flows from each frame to the reference.
+
+        Returns:
+            dict: ``hdr`` (B, 3, H, W); per missing exposure d = 1..K-1: ``missing`` L
+            (B, K-1, 3, H, W) canonical codes, ``missing_ev`` (B, K-1), ``ref_matched``
+            (B, K-1, 3, H, W) the reference re-exposed to it, ``warped`` (B, K-1, 2, 3, H, W)
+            the occlusion-fixed warped neighbours and ``occlusion`` (B, K-1, 2, 1, H, W) their
+            masks (canonical codes); the flows as given.
+        """
+        b, n = ldr.shape[:2]
+        c = n // 2
+        k = self.num_exposures - 1
+        ia = [c + oa for oa, _ in group_offsets(self.num_exposures)]
+        ib = [c + ob for _, ob in group_offsets(self.num_exposures)]
+
+        def grp(x: Tensor, idx: list[int]) -> Tensor:  # [B, N, ...] -> [k*B, ...], group-major
+            return x[:, idx].transpose(0, 1).reshape(k * b, *x.shape[2:])
+
+        fa, fb = grp(flow_ref_to, ia), grp(flow_ref_to, ib)
+        occ_a = occlusion_mask(fa, grp(flow_to_ref, ia))  # [kB, 1, H, W]
+        occ_b = occlusion_mask(fb, grp(flow_to_ref, ib))
+        warp_a = backward_warp(grp(lin, ia), fa)  # linear exposure of the missing EV
+        warp_b = backward_warp(grp(lin, ib), fb)
+        if self.occlusion_fixing:
+            warp_a, warp_b = fill_occlusions(warp_a, warp_b, occ_a, occ_b)
+        else:
+            occ_a, occ_b = torch.zeros_like(occ_a), torch.zeros_like(occ_b)
+        ev_ref = ev[:, c]
+        ev_k = grp(ev, ia)  # [kB]
+        ref_lin = lin[:, c].repeat(k, 1, 1, 1)
+        gain = torch.exp2(ev_k - ev_ref.repeat(k)).view(-1, 1, 1, 1)
+        ref_matched = CANONICAL.forward((ref_lin * gain).clamp(0.0, 1.0))
+        code_a, code_b = CANONICAL.forward(warp_a), CANONICAL.forward(warp_b)
+        missing = self.refine(ref_matched, code_a, code_b, occ_a, occ_b,
+                              ev_k - ev_ref.repeat(k), learned=self.refinement)
+
+        def per_group(x: Tensor) -> Tensor:  # [kB, ...] -> [B, k, ...]
+            return x.reshape(k, b, *x.shape[1:]).transpose(0, 1)
+
+        hdr = self._merge(lin[:, c], ev_ref, per_group(missing), per_group(code_a),
+                          per_group(code_b), per_group(occ_a), per_group(occ_b), per_group(ev_k))
+        return {
+            "hdr": hdr,
+            "missing": per_group(missing),
+            "missing_ev": per_group(ev_k),
+            "ref_matched": per_group(ref_matched),
+            "warped": torch.stack([per_group(code_a), per_group(code_b)], 2),
+            "occlusion": torch.stack([per_group(occ_a), per_group(occ_b)], 2),
+            "flow_ref_to": flow_ref_to,
+            "flow_to_ref": flow_to_ref,
+        }
+
+    def _merge(self, ref_lin: Tensor, ev_ref: Tensor, missing: Tensor, code_a: Tensor,
+               code_b: Tensor, occ_a: Tensor, occ_b: Tensor, ev_k: Tensor) -> Tensor:
+        """Merge head over the candidates [ref, L_1..L_k, warps a_1..a_k, b_1..b_k].
+
+        Shapes: ref_lin (B, 3, H, W), ev_ref (B,), the rest (B, k, C, H, W) and ev_k (B, k).
+        """
+        ref_code = CANONICAL.forward(ref_lin)
+        codes = torch.cat([ref_code.unsqueeze(1), missing, code_a, code_b], 1)  # [B, M, 3, H, W]
+        evs = torch.cat([ev_ref.unsqueeze(1), ev_k, ev_k, ev_k], 1)  # [B, M]
+        hdrs = CANONICAL.inverse(codes) * torch.exp2(-evs).view(*evs.shape, 1, 1, 1)
+        vis = torch.cat([torch.ones_like(occ_a[:, :1]), torch.ones_like(occ_a),
+                         1.0 - occ_a, 1.0 - occ_b], 1)  # [B, M, 1, H, W]
+        darkness = torch.exp2(-(evs - evs.amin(1, keepdim=True))).view(*evs.shape, 1, 1)
+        prior = hat_weight(codes).squeeze(2) * vis.squeeze(2) + DARK_TIE_BREAK * darkness
+        gaps = (ev_k - ev_ref.unsqueeze(1)) / 4.0  # [B, k]
+        feats = torch.cat([
+            ref_code,
+            missing.flatten(1, 2),
+            torch.cat([occ_a, occ_b], 1).flatten(1, 2),
+            gaps.view(*gaps.shape, 1, 1).expand(-1, -1, *ref_code.shape[-2:]),
+        ], 1)
+        return self.merge(hdrs, prior, feats, learned=self.refinement)

@@ -1,0 +1,70 @@
+"""Backward warping with kornia, and flow resizing.
+
+Flow convention (shared/DESIGN.md): (B, 2, H, W) in pixels, channel 0 = x (right), 1 = y (down);
+``flow_a_to_b`` holds for each pixel of a the displacement to its match in b, so
+``backward_warp(b, flow_a_to_b) ≈ a``.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from kornia.core.check import KORNIA_CHECK_SHAPE
+from kornia.geometry.transform import remap
+from kornia.geometry import create_meshgrid
+from torch import Tensor
+
+__all__ = ["backward_warp", "resize_flow", "sample_coords"]
+
+
+def sample_coords(flow: Tensor) -> Tensor:
+    """Absolute sampling positions p + flow(p), (B, H, W, 2) in pixels (x, y)."""
+    KORNIA_CHECK_SHAPE(flow, ["B", "2", "H", "W"])
+    _, _, h, w = flow.shape
+    grid = create_meshgrid(h, w, normalized_coordinates=False, device=flow.device,
+                           dtype=flow.dtype)  # [1, H, W, 2]
+    return grid + flow.permute(0, 2, 3, 1)  # [B, H, W, 2]
+
+
+def backward_warp(image: Tensor, flow: Tensor, padding_mode: str = "border") -> Tensor:
+    """Warp ``image`` (the frame b) onto the frame a with ``flow`` a->b.
+
+    Args:
+        image: (B, C, H, W).
+        flow: (B, 2, H, W) in pixels.
+        padding_mode: what out-of-frame samples read: "border" (nearest edge pixel) or "zeros".
+            Out-of-frame pixels are flagged by :func:`hdrnet.models.occlusion.out_of_frame`.
+
+    Returns:
+        (B, C, H, W): ``image`` sampled bilinearly at p + flow(p) (align_corners=True).
+
+    Example:
+        >>> img = torch.rand(1, 3, 8, 8)
+        >>> torch.allclose(backward_warp(img, torch.zeros(1, 2, 8, 8)), img, atol=1e-5)
+        True
+    """
+    KORNIA_CHECK_SHAPE(image, ["B", "C", "H", "W"])
+    if flow.shape[-2:] != image.shape[-2:] or flow.shape[0] != image.shape[0]:
+        raise ValueError(f"flow {tuple(flow.shape)} does not match image {tuple(image.shape)}")
+    coords = sample_coords(flow)
+    return remap(image, coords[..., 0], coords[..., 1], mode="bilinear",
+                 padding_mode=padding_mode, align_corners=True)
+
+
+def resize_flow(flow: Tensor, size: tuple[int, int]) -> Tensor:
+    """Resize a flow field to ``size`` = (H, W), scaling its vectors to the new pixel units.
+
+    Args:
+        flow: (B, 2, h, w) in pixels of the (h, w) grid.
+
+    Returns:
+        (B, 2, H, W) in pixels of the (H, W) grid.
+    """
+    h, w = flow.shape[-2:]
+    if (h, w) == tuple(size):
+        return flow
+    out = F.interpolate(flow, size=size, mode="bilinear", align_corners=True)
+    # align_corners=True maps pixel centres 0..w-1 onto 0..W-1
+    sx = (size[1] - 1) / max(w - 1, 1)
+    sy = (size[0] - 1) / max(h - 1, 1)
+    return out * torch.tensor([sx, sy], dtype=out.dtype, device=out.device).view(1, 2, 1, 1)

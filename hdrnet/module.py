@@ -1,0 +1,115 @@
+"""The LightningModule: a thin wrapper that takes the network and the loss as modules and shares
+one step across train/val/test. The network itself (hdrnet.models) imports without Lightning."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import lightning as L
+import torch
+from lightning.pytorch.cli import LRSchedulerCallable, OptimizerCallable
+
+from hdrnet import __version__
+from hdrnet.losses import HDRLoss
+from hdrnet.metrics import epe, hdr_metrics
+from hdrnet.models.network import HDRNet
+
+__all__ = ["HDRVideoModule", "CHECKPOINT_KEY"]
+
+#: where hdrnet keeps the network's plain-type configuration inside a Lightning checkpoint
+CHECKPOINT_KEY = "hdrnet"
+
+
+def _default_optimizer(params: Any) -> torch.optim.Optimizer:
+    return torch.optim.AdamW(params, lr=3e-4, weight_decay=1e-4)
+
+
+class HDRVideoModule(L.LightningModule):
+    """Trains, validates and tests an :class:`HDRNet` on batches of the data module.
+
+    Args:
+        net: the network.
+        loss: the training loss (default :class:`HDRLoss` with its default weights).
+        optimizer: optimiser factory (LightningCLI: ``class_path: torch.optim.AdamW``).
+        scheduler: learning-rate scheduler factory, stepped every optimisation step.
+    """
+
+    def __init__(self, net: HDRNet, loss: HDRLoss | None = None,
+                 optimizer: OptimizerCallable = _default_optimizer,
+                 scheduler: LRSchedulerCallable | None = None) -> None:
+        super().__init__()
+        self.net = net
+        self.loss = loss if loss is not None else HDRLoss()
+        self.optimizer_factory = optimizer
+        self.scheduler_factory = scheduler
+
+    # ------------------------------------------------------------------ set-up checks
+    def setup(self, stage: str) -> None:
+        dm = getattr(self.trainer, "datamodule", None) if self._trainer is not None else None
+        exposures = getattr(dm, "exposures", None)
+        if exposures is not None:
+            k = len(exposures)
+            if k != self.net.num_exposures:
+                raise ValueError(
+                    f"the data's exposure pattern {list(exposures)} has {k} exposures but the "
+                    f"network is built for {self.net.num_exposures}: set model.net.init_args."
+                    f"num_exposures: {k} (or use a config for {k} exposures)")
+
+    # ------------------------------------------------------------------ steps
+    def forward(self, ldr: torch.Tensor, ev: torch.Tensor, lin: torch.Tensor) -> dict:
+        return self.net(ldr, ev, lin)
+
+    def _step(self, batch: dict, stage: str) -> torch.Tensor:
+        want_levels = self.loss.needs_flow_levels and "flow_ref_to" in batch
+        out = self.net(batch["ldr"], batch["ev"], batch["lin"], flow_levels=want_levels)
+        terms = self.loss(out, batch, self.net)
+        bs = batch["ldr"].shape[0]
+        on_step = stage == "train"
+        self.log_dict({f"{stage}/{k}": v.detach() for k, v in terms.items()},
+                      on_step=on_step, on_epoch=not on_step, batch_size=bs,
+                      prog_bar=False, sync_dist=not on_step)
+        self.log(f"{stage}/loss", terms["loss"].detach(), on_step=on_step,
+                 on_epoch=not on_step, batch_size=bs, prog_bar=True, sync_dist=not on_step)
+        metrics = {k: v.mean() for k, v in
+                   hdr_metrics(out["hdr"].detach(), batch["hdr"], batch["ev"].amin(1)).items()}
+        if "flow_ref_to" in batch and bool(batch.get("has_flow", torch.ones(1)).all()):
+            n = batch["ev"].shape[1]
+            idx = [i for i in range(n) if i != n // 2]
+            pred = out["flow_ref_to"][:, idx].flatten(0, 1).detach()
+            metrics["epe"] = epe(pred, batch["flow_ref_to"][:, idx].flatten(0, 1)).mean()
+        self.log_dict({f"{stage}/{k}": v for k, v in metrics.items()}, on_step=on_step,
+                      on_epoch=not on_step, batch_size=bs, prog_bar=stage != "train",
+                      sync_dist=not on_step)
+        return terms["loss"]
+
+    def training_step(self, batch: dict, batch_idx: int) -> torch.Tensor:
+        return self._step(batch, "train")
+
+    def validation_step(self, batch: dict, batch_idx: int) -> None:
+        self._step(batch, "val")
+
+    def test_step(self, batch: dict, batch_idx: int) -> None:
+        self._step(batch, "test")
+
+    def predict_step(self, batch: dict, batch_idx: int) -> dict:
+        out = self.net(batch["ldr"], batch["ev"], batch["lin"])
+        return {"hdr": out["hdr"], **{k: v for k, v in batch.items() if k not in ("ldr", "lin")}}
+
+    # ------------------------------------------------------------------ optimisation
+    def configure_optimizers(self) -> Any:
+        opt = self.optimizer_factory(self.parameters())
+        if self.scheduler_factory is None:
+            return opt
+        sched = self.scheduler_factory(opt)
+        return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": "step"}}
+
+    # ------------------------------------------------------------------ checkpoints
+    def on_save_checkpoint(self, checkpoint: dict) -> None:
+        checkpoint[CHECKPOINT_KEY] = {"net_config": dict(self.net.config), "version": __version__}
+
+    def on_load_checkpoint(self, checkpoint: dict) -> None:
+        saved = checkpoint.get(CHECKPOINT_KEY, {}).get("net_config")
+        if saved is not None and saved.get("num_exposures") != self.net.num_exposures:
+            raise ValueError(
+                f"checkpoint is for {saved.get('num_exposures')} exposures but the network is "
+                f"built for {self.net.num_exposures}")

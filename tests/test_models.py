@@ -1,0 +1,175 @@
+"""Network tests, the kornia way: shapes, identities, float64 gradcheck, bad input, and a tiny
+overfit."""
+
+import pytest
+import torch
+import torch.nn.functional as F
+
+from hdrnet.losses import HDRLoss
+from hdrnet.models import HDRNet, backward_warp, correlation, occlusion_mask, resize_flow
+from hdrnet.models.occlusion import fb_inconsistency, fill_occlusions, out_of_frame
+
+TINY = dict(feature_channels=(8, 12, 16), fusion_channels=(16, 24), max_displacement=2,
+            head_channels=(8, 12, 16), flow_scale=1)
+
+
+def _window(k: int, b: int = 2, h: int = 45, w: int = 70, seed: int = 0):
+    g = torch.Generator().manual_seed(seed)
+    n = 2 * k - 1
+    ldr = torch.rand(b, n, 3, h, w, generator=g)
+    cycle = [-2.0, 1.0] if k == 2 else [-2.0, 0.0, 2.0]
+    ev = torch.tensor([[cycle[i % k] for i in range(n)]] * b)
+    return ldr, ev, ldr.pow(2.2)
+
+
+@pytest.mark.parametrize("k", [2, 3])
+def test_output_shapes_odd_sizes(k):
+    net = HDRNet(num_exposures=k, **TINY)
+    ldr, ev, lin = _window(k)
+    out = net(ldr, ev, lin, flow_levels=True)
+    assert out["hdr"].shape == (2, 3, 45, 70)
+    assert out["missing"].shape == (2, k - 1, 3, 45, 70)
+    assert out["warped"].shape == (2, k - 1, 2, 3, 45, 70)
+    assert out["flow_ref_to"].shape == (2, 2 * k - 1, 2, 45, 70)
+    assert len(out["flow_levels_ref_to"]) == 4
+    assert (out["hdr"] >= 0).all() and torch.isfinite(out["hdr"]).all()
+
+
+def test_wrong_frame_count_and_small_frames_refused():
+    net = HDRNet(num_exposures=2, **TINY)
+    ldr, ev, lin = _window(3)
+    with pytest.raises(ValueError, match="3 frames for 2 exposures"):
+        net(ldr, ev, lin)
+    ldr, ev, lin = _window(2, h=20, w=40)
+    with pytest.raises(ValueError, match="at least 32"):
+        net(ldr, ev, lin)
+
+
+def test_zero_flow_warps_to_input():
+    img = torch.rand(2, 3, 17, 23)
+    assert torch.allclose(backward_warp(img, torch.zeros(2, 2, 17, 23)), img, atol=1e-5)
+
+
+def test_integer_flow_shifts():
+    img = torch.rand(1, 1, 10, 12)
+    flow = torch.zeros(1, 2, 10, 12)
+    flow[:, 0] = 2.0  # sample 2 px to the right
+    out = backward_warp(img, flow)
+    assert torch.allclose(out[..., :-2], img[..., 2:], atol=1e-5)
+
+
+def test_resize_flow_scales_vectors():
+    flow = torch.ones(1, 2, 9, 9)
+    up = resize_flow(flow, (17, 17))
+    assert torch.allclose(up, torch.full_like(up, 2.0))
+
+
+def test_gradcheck_warp_and_occlusion():
+    g = torch.Generator().manual_seed(1)
+    img = torch.rand(1, 2, 6, 7, dtype=torch.float64, generator=g, requires_grad=True)
+    # fractional flows keep bilinear sampling away from its kinks
+    flow = (torch.rand(1, 2, 6, 7, dtype=torch.float64, generator=g) * 2 - 1 + 0.37)
+    flow.requires_grad_(True)
+    back = (torch.rand(1, 2, 6, 7, dtype=torch.float64, generator=g) * 2 - 1 + 0.21)
+    back.requires_grad_(True)
+    assert torch.autograd.gradcheck(backward_warp, (img, flow))
+    assert torch.autograd.gradcheck(fb_inconsistency, (flow, back))
+    assert torch.autograd.gradcheck(out_of_frame, (flow,))
+    assert torch.autograd.gradcheck(occlusion_mask, (flow, back))
+
+
+def _moving_square(shift: int = 4):
+    """A square at x in [10, 20) in frame a moves right by ``shift`` px in frame b."""
+    h, w = 32, 40
+    fa = torch.zeros(1, 2, h, w)
+    fb = torch.zeros(1, 2, h, w)
+    fa[:, 0, 8:24, 10:20] = shift
+    fb[:, 0, 8:24, 10 + shift:20 + shift] = -shift
+    return fa, fb
+
+
+def test_occlusion_mask_finds_disocclusion():
+    fa, fb = _moving_square(4)
+    occ = occlusion_mask(fa, fb)[0, 0]
+    # background of a at x in [20, 24) is covered by the square in b
+    assert (occ[8:24, 20:24] > 0.9).all()
+    # the square itself and the far background are visible
+    assert (occ[8:24, 10:20] < 0.1).all()
+    assert (occ[:, 26:38] < 0.1).all()
+    # moving right out of the frame
+    flow = torch.zeros(1, 2, 8, 8)
+    flow[:, 0, :, 6:] = 3.0
+    oof = out_of_frame(flow)[0, 0]
+    assert (oof[:, 6:] > 0.9).all() and (oof[:, :5] < 0.1).all()
+
+
+def test_fill_occlusions_takes_the_visible_neighbour():
+    a, b = torch.zeros(1, 3, 4, 4), torch.ones(1, 3, 4, 4)
+    occ_a = torch.zeros(1, 1, 4, 4)
+    occ_a[..., :2] = 1
+    fa, fb = fill_occlusions(a, b, occ_a, torch.zeros_like(occ_a))
+    assert torch.equal(fa[..., :2], b[..., :2]) and torch.equal(fa[..., 2:], a[..., 2:])
+    assert torch.equal(fb, b)
+
+
+def test_correlation_matches_definition():
+    g = torch.Generator().manual_seed(0)
+    f1, f2 = torch.randn(2, 5, 6, 7, generator=g), torch.randn(2, 5, 6, 7, generator=g)
+    out = correlation(f1, f2, 2)
+    p = F.pad(f2, (2, 2, 2, 2))
+    dy, dx = 1, 3  # displacement (-1, +1)
+    ref = (f1 * p[:, :, dy:dy + 6, dx:dx + 7]).mean(1)
+    assert out.shape == (2, 25, 6, 7)
+    assert torch.allclose(out[:, dy * 5 + dx], ref, atol=1e-6)
+
+
+def _batch(k: int = 2, size: int = 64, b: int = 2):
+    ldr, ev, lin = _window(k, b=b, h=size, w=size)
+    g = torch.Generator().manual_seed(3)
+    return {"ldr": ldr, "ev": ev, "lin": lin,
+            "hdr": torch.rand(b, 3, size, size, generator=g) * 2,
+            "oracle_lin": torch.rand(b, k - 1, 3, size, size, generator=g)}
+
+
+def test_hdr_loss_gradient_reaches_flow_weights():
+    net = HDRNet(**TINY)
+    batch = _batch()
+    out = net(batch["ldr"], batch["ev"], batch["lin"])
+    loss = HDRLoss(hdr=1.0, missing=0, ec_grad=0, ec_motion=0, et=0, flow=0)
+    loss(out, batch, net)["loss"].backward()
+    for name in ("features.dark.layers.0.0.weight", "features.bright.layers.0.0.weight",
+                 "predict16.weight", "combine2.predict.weight"):
+        grad = dict(net.flow_net.named_parameters())[name].grad
+        assert grad is not None and grad.abs().sum() > 0, name
+
+
+def test_ablation_switches_change_the_output():
+    net = HDRNet(**TINY)
+    for p in net.parameters():
+        torch.nn.init.normal_(p, std=0.05)
+    batch = _batch()
+    with torch.no_grad():
+        full = net(batch["ldr"], batch["ev"], batch["lin"])["hdr"]
+        net.refinement = False
+        prior = net(batch["ldr"], batch["ev"], batch["lin"])["hdr"]
+    assert not torch.allclose(full, prior)
+
+
+def test_tiny_overfit():
+    """One fixed batch, 40 Adam steps: the loss must fall below 60 % of its start. A network
+    that cannot fit one batch has a broken graph or gradient; 40 % is far above step noise
+    (the loss is deterministic on a fixed batch) yet reachable in seconds on a CPU."""
+    torch.manual_seed(0)
+    net = HDRNet(**TINY)
+    batch = _batch(size=48)
+    loss_fn = HDRLoss(ec_motion=0, flow=0)
+    opt = torch.optim.Adam(net.parameters(), lr=3e-3)
+    losses = []
+    for _ in range(40):
+        out = net(batch["ldr"], batch["ev"], batch["lin"])
+        loss = loss_fn(out, batch, net)["loss"]
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        losses.append(loss.item())
+    assert losses[-1] < 0.6 * losses[0], losses
