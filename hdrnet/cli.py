@@ -20,17 +20,22 @@ _SUBCOMMANDS = {
 def _lightning_cli(args: list[str]) -> int:
     from lightning.pytorch.cli import LightningCLI
 
-    from hdrnet.data.datamodule import HDRVideoDataModule
     from hdrnet.module import HDRVideoModule
+
+    if args and args[0] == "predict":
+        from hdrnet.predict import ClipPredictDataModule as DataModule
+    else:
+        from hdrnet.data.datamodule import HDRVideoDataModule as DataModule
 
     class HDRNetCLI(LightningCLI):
         def add_arguments_to_parser(self, parser) -> None:  # noqa: ANN001
-            parser.link_arguments("data.exposures", "model.net.init_args.num_exposures",
-                                  compute_fn=lambda e: len(e))
+            if DataModule.__name__ == "HDRVideoDataModule":
+                parser.link_arguments("data.exposures", "model.net.init_args.num_exposures",
+                                      compute_fn=lambda e: len(set(e)))
 
     HDRNetCLI(
         HDRVideoModule,
-        HDRVideoDataModule,
+        DataModule,
         args=args,
         save_config_kwargs={"overwrite": True},
         trainer_defaults={

@@ -32,12 +32,25 @@ class HDRVideoModule(L.LightningModule):
         loss: the training loss (default :class:`HDRLoss` with its default weights).
         optimizer: optimiser factory (LightningCLI: ``class_path: torch.optim.AdamW``).
         scheduler: learning-rate scheduler factory, stepped every optimisation step.
+        weights: start from these weights: a file of :func:`hdrnet.inference.save_weights`,
+            a checkpoint, or "default" for the shipped model (its configuration must match
+            ``net``'s).
     """
 
     def __init__(self, net: HDRNet, loss: HDRLoss | None = None,
                  optimizer: OptimizerCallable = _default_optimizer,
-                 scheduler: LRSchedulerCallable | None = None) -> None:
+                 scheduler: LRSchedulerCallable | None = None,
+                 weights: str | None = None) -> None:
         super().__init__()
+        if weights is not None:
+            from hdrnet.inference import load_model
+
+            source = None if weights == "default" else weights
+            loaded = load_model(source, num_exposures=net.num_exposures)
+            if loaded.config != net.config:
+                raise ValueError(f"{weights}: the weights are for a network configured as "
+                                 f"{loaded.config}, the config asks for {net.config}")
+            net.load_state_dict(loaded.state_dict())
         self.net = net
         self.loss = loss if loss is not None else HDRLoss()
         self.optimizer_factory = optimizer

@@ -9,8 +9,7 @@ from hdrnet.losses import HDRLoss
 from hdrnet.models import HDRNet, backward_warp, correlation, occlusion_mask, resize_flow
 from hdrnet.models.occlusion import fb_inconsistency, fill_occlusions, out_of_frame
 
-TINY = dict(feature_channels=(8, 12, 16), fusion_channels=(16, 24), max_displacement=2,
-            head_channels=(8, 12, 16), flow_scale=1)
+from conftest import TINY
 
 
 def _window(k: int, b: int = 2, h: int = 45, w: int = 70, seed: int = 0):

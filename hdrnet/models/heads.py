@@ -40,6 +40,8 @@ class HeadUNet(nn.Module):
 
     def forward(self, x: Tensor) -> Tensor:
         x, size = pad_to_multiple(x, 4)
+        if self.enc0[0].weight.is_contiguous(memory_format=torch.channels_last):
+            x = x.contiguous(memory_format=torch.channels_last)  # match channels-last weights
         e0 = self.enc0(x)
         e1 = self.enc1(e0)
         e2 = self.enc2(e1)

@@ -64,7 +64,7 @@ class HDRNet(nn.Module):
     def __init__(
         self,
         num_exposures: int = 2,
-        flow_scale: int = 2,
+        flow_scale: int = 1,
         exposure_matched: bool = True,
         feature_channels: tuple[int, int, int] = (16, 32, 48),
         fusion_channels: tuple[int, int] = (64, 96),

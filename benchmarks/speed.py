@@ -1,0 +1,192 @@
+"""Speed and memory benchmark of the whole reconstruction (flow + warps + occlusion + heads).
+
+    python benchmarks/speed.py                  # 720p and 1080p, 2 and 3 exposures, 2 threads
+    python benchmarks/speed.py --quick          # a small size, for CI
+    python benchmarks/speed.py --device cuda    # also on a GPU when there is one
+
+For each case a fresh subprocess streams a synthetic clip through :class:`Reconstructor` (so the
+per-frame cost is the streaming one: one new pair of flows per frame) and reports the median
+seconds per frame over at least 5 frames after warm-up, the peak resident memory of that process,
+the FLOPs of one frame (torch.utils.flop_counter) and the achieved GFLOP/s against a float32
+matrix-multiply peak measured in the same process. Writes a Markdown table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+SIZES = {"720p": (720, 1280), "1080p": (1080, 1920), "4k": (2160, 3840), "quick": (96, 128)}
+
+
+def _matmul_peak(device: str, n: int = 2048, reps: int = 5) -> float:
+    """Best achieved GFLOP/s of an n x n float32 matmul."""
+    import torch
+
+    a = torch.randn(n, n, device=device)
+    b = torch.randn(n, n, device=device)
+    best = float("inf")
+    for _ in range(reps + 1):
+        if device.startswith("cuda"):
+            torch.cuda.synchronize()
+        t = time.perf_counter()
+        a @ b
+        if device.startswith("cuda"):
+            torch.cuda.synchronize()
+        best = min(best, time.perf_counter() - t)
+    return 2 * n**3 / best / 1e9
+
+
+def _one(size: str, k: int, device: str, precision: str, threads: int, frames: int,
+         model: str | None, scale: tuple[int, int] | None = None) -> dict:
+    import torch
+    from torch.utils.flop_counter import FlopCounterMode
+
+    from hdrnet.inference import Reconstructor, auto_scale, scaled
+    from hdrnet.models import HDRNet
+
+    torch.set_num_threads(threads)
+    h, w = SIZES[size]
+    try:
+        rec = Reconstructor(model, num_exposures=k, device=device, precision=precision,
+                            scale=scale)
+        weights = "shipped" if model is None else model
+    except ValueError:
+        rec = Reconstructor(HDRNet(num_exposures=k), device=device, precision=precision,
+                            scale=scale)
+        weights = "untrained (same architecture)"
+    cycle = [-2.0, 1.0] if k == 2 else [-2.0, 0.0, 2.0]
+    g = torch.Generator().manual_seed(0)
+    clip = torch.rand(frames, h, w, 3, generator=g)
+    evs = [cycle[i % k] for i in range(frames)]
+    times = []
+    t = time.perf_counter()
+    for _, _hdr in rec.stream(clip, evs, "srgb"):
+        if device.startswith("cuda"):
+            torch.cuda.synchronize()
+        now = time.perf_counter()
+        times.append(now - t)
+        t = now
+    warm = k  # the first frames compute the extra flows of a full window
+    steady = times[warm:]
+
+    # FLOPs of one steady-state frame: one new pair of flows + one reconstruct
+    net = rec.net
+    ldr = torch.rand(1, 2 * k - 1, 3, h, w, device=device)
+    ev = torch.tensor([[cycle[i % k] for i in range(2 * k - 1)]], device=device)
+    lin = ldr.pow(2.2)
+    scale = rec.scale or auto_scale(net, h, w)
+    with torch.inference_mode(), scaled(net, *scale), FlopCounterMode(display=False) as fc:
+        c = k - 1
+        net.pair_flows(lin[:, c], ev[:, c], ldr[:, c], lin[:, c + 1], ev[:, c + 1], ldr[:, c + 1])
+        flows = torch.zeros(1, 2 * k - 1, 2, h, w, device=device)
+        net.reconstruct(ldr, ev, lin, flows, flows)
+    flops = fc.get_total_flops()
+    med = statistics.median(steady)
+    peak = _matmul_peak(device)
+    rss_kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    out = {
+        "size": size, "height": h, "width": w, "exposures": k, "device": device,
+        "precision": precision, "threads": threads, "weights": weights, "scale": scale,
+        "frames_timed": len(steady), "median_s": med, "min_s": min(steady),
+        "peak_rss_gb": rss_kb / 1024**2, "gflop_per_frame": flops / 1e9,
+        "achieved_gflops": flops / 1e9 / med, "matmul_peak_gflops": peak,
+        "params_m": sum(p.numel() for p in net.parameters()) / 1e6,
+        "flow_res": net.flow_scale * scale[0], "head_res": net.refine.scale * scale[1],
+    }
+    if device.startswith("cuda"):
+        out["peak_gpu_gb"] = torch.cuda.max_memory_allocated() / 1024**3
+    return out
+
+
+def _cpu_name() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return "unknown CPU"
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument("--sizes", default="720p,1080p", help="comma list of 720p,1080p,4k")
+    p.add_argument("--exposures", default="2,3", help="comma list of exposure counts")
+    p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--frames", type=int, default=8, help="frames per clip (>= 5 timed)")
+    p.add_argument("--device", default="cpu")
+    p.add_argument("--precision", default="fp32")
+    p.add_argument("--model", default=None, help="weights (default: the shipped model)")
+    p.add_argument("--quick", action="store_true", help="one tiny case per exposure count (CI)")
+    p.add_argument("--output", default="bench_out/speed.md")
+    p.add_argument("--scale", default=None,
+                   help="force flow,head multipliers, e.g. 2,2 (default: automatic)")
+    p.add_argument("--one", nargs=2, metavar=("SIZE", "K"), help=argparse.SUPPRESS)
+    args = p.parse_args(argv)
+
+    if args.one:
+        scale = tuple(int(v) for v in args.scale.split(",")) if args.scale else None
+        res = _one(args.one[0], int(args.one[1]), args.device, args.precision, args.threads,
+                   args.frames, args.model, scale)
+        print("RESULT " + json.dumps(res))
+        return 0
+
+    sizes = ["quick"] if args.quick else args.sizes.split(",")
+    ks = [int(k) for k in args.exposures.split(",")]
+    frames = max(args.frames, 3 + 5) if not args.quick else 6
+    results = []
+    for size in sizes:
+        for k in ks:
+            cmd = [sys.executable, __file__, "--one", size, str(k), "--threads", str(args.threads),
+                   "--frames", str(frames), "--device", args.device,
+                   "--precision", args.precision]
+            if args.model:
+                cmd += ["--model", args.model]
+            if args.scale:
+                cmd += ["--scale", args.scale]
+            env = dict(os.environ, OMP_NUM_THREADS=str(args.threads))
+            proc = subprocess.run(cmd, capture_output=True, text=True, env=env)
+            line = [ln for ln in proc.stdout.splitlines() if ln.startswith("RESULT ")]
+            if proc.returncode != 0 or not line:
+                print(proc.stdout, proc.stderr, file=sys.stderr)
+                return 1
+            res = json.loads(line[0][len("RESULT "):])
+            results.append(res)
+            print(f"{size} {k}-exp: {res['median_s']:.3f} s/frame, "
+                  f"{res['peak_rss_gb']:.2f} GB peak, {res['gflop_per_frame']:.1f} GFLOP, "
+                  f"{res['achieved_gflops']:.1f} GFLOP/s of {res['matmul_peak_gflops']:.0f}")
+    where = (f"{args.device}, {args.threads} threads, {_cpu_name()}" if args.device == "cpu"
+             else args.device)
+    lines = [
+        f"Machine: {where}; torch {__import__('torch').__version__}; weights: "
+        f"{results[0]['weights']}.",
+        "",
+        "| size | exposures | s/frame (median) | min | peak RSS (GB) | GFLOP/frame | "
+        "achieved GFLOP/s | matmul peak GFLOP/s | flow, heads run at |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in results:
+        lines.append(
+            f"| {r['size']} ({r['width']}x{r['height']}) | {r['exposures']} | "
+            f"{r['median_s']:.3f} | {r['min_s']:.3f} | {r['peak_rss_gb']:.2f} | "
+            f"{r['gflop_per_frame']:.1f} | {r['achieved_gflops']:.1f} | "
+            f"{r['matmul_peak_gflops']:.0f} | 1/{r['flow_res']}, 1/{r['head_res']} |")
+    out = Path(args.output)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text("\n".join(lines) + "\n")
+    (out.with_suffix(".json")).write_text(json.dumps(results, indent=1))
+    print("\n".join(lines))
+    print(f"wrote {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,312 @@
+"""Programmatic inference: load a model (the shipped one by default) and reconstruct HDR video as a
+stream, one frame at a time, with each flow between two frames computed once.
+
+    >>> from hdrnet import Reconstructor
+    >>> rec = Reconstructor()                                    # the shipped 2-exposure model
+    >>> for i, hdr in rec.stream(frames, exposures, "srgb"):    # frames (T, H, W, 3) in [0, 1]
+    ...     ...                                                  # hdr (3, H, W), EV-0 units
+"""
+
+from __future__ import annotations
+
+import contextlib
+import pickle
+from collections import OrderedDict
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Callable, Iterator, Sequence
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from hdrnet.camera import Response, get_response
+from hdrnet.models.network import HDRNet
+
+__all__ = [
+    "load_model",
+    "save_weights",
+    "default_weights_path",
+    "Reconstructor",
+    "window_indices",
+    "auto_scale",
+    "CheckpointError",
+]
+
+WEIGHTS_FORMAT = "hdrnet-weights-v1"
+#: auto_scale keeps the flow CNN's input at most this long on its long side (640 px: 720p runs
+#: the flow at 1/2, 1080p at 1/4, 4K at 1/8 of the frame)
+FLOW_MAX_SIDE = 640
+#: ... and the heads' input at most this long (1080p heads at 1/4, 4K at 1/8)
+HEAD_MAX_SIDE = 480
+
+
+class CheckpointError(ValueError):
+    """A checkpoint that cannot be loaded safely or does not fit."""
+
+
+def default_weights_path(num_exposures: int = 2) -> Path:
+    """The shipped model for ``num_exposures`` inside the package."""
+    return Path(str(resources.files("hdrnet") / "weights" / f"hdrnet_{num_exposures}exp.pt"))
+
+
+def save_weights(net: HDRNet, path: str | Path, meta: dict | None = None) -> Path:
+    """Save plain weights + the network's configuration (loadable with weights_only=True)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    payload = {
+        "format": WEIGHTS_FORMAT,
+        "net_config": dict(net.config),
+        "state_dict": {k: v.detach().cpu().clone() for k, v in net.state_dict().items()},
+        "meta": dict(meta or {}),
+    }
+    tmp = path.with_name(f".{path.name}.tmp")
+    torch.save(payload, tmp)
+    tmp.replace(path)
+    return path
+
+
+def load_model(source: str | Path | None = None, num_exposures: int = 2,
+               map_location: str | torch.device = "cpu") -> HDRNet:
+    """Load an :class:`HDRNet` from the shipped weights (default), a weights file written by
+    :func:`save_weights`, or a Lightning checkpoint of :class:`hdrnet.module.HDRVideoModule`.
+
+    Always ``torch.load(..., weights_only=True)``: a file that needs arbitrary unpickling (a
+    tampered or foreign checkpoint) is refused with :class:`CheckpointError` and nothing of it
+    runs.
+    """
+    path = Path(source) if source is not None else default_weights_path(num_exposures)
+    if not path.is_file():
+        hint = " (the shipped model is missing from this install)" if source is None else ""
+        raise CheckpointError(f"{path}: no such checkpoint{hint}")
+    try:
+        ckpt = torch.load(path, map_location=map_location, weights_only=True)
+    except pickle.UnpicklingError as exc:
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else "unsafe content"
+        raise CheckpointError(
+            f"{path}: refused: the file holds objects that are not plain weights and was not "
+            f"loaded ({first})") from None
+    except Exception as exc:  # corrupt zip, truncated file, not a torch file
+        raise CheckpointError(f"{path}: not a readable checkpoint ({type(exc).__name__}: {exc})"
+                              ) from None
+    if not isinstance(ckpt, dict):
+        raise CheckpointError(f"{path}: not an hdrnet checkpoint")
+    if ckpt.get("format") == WEIGHTS_FORMAT:
+        config, state = ckpt["net_config"], ckpt["state_dict"]
+    elif "hdrnet" in ckpt and "state_dict" in ckpt:  # Lightning checkpoint
+        config = ckpt["hdrnet"]["net_config"]
+        state = {k[len("net."):]: v for k, v in ckpt["state_dict"].items() if k.startswith("net.")}
+    else:
+        raise CheckpointError(f"{path}: not an hdrnet checkpoint (no network configuration)")
+    try:
+        net = HDRNet(**config)
+        net.load_state_dict(state)
+    except (TypeError, ValueError, RuntimeError) as exc:
+        raise CheckpointError(f"{path}: weights do not fit the network ({exc})") from None
+    return net.eval()
+
+
+def window_indices(n: int, length: int, num_exposures: int) -> list[int]:
+    """Frame indices of the window of reference ``n`` in a clip of ``length`` frames.
+
+    A neighbour outside the clip is replaced by the nearest frame of the same exposure inside it
+    (so the first and last frames are reconstructed from the side they have).
+    """
+    k = num_exposures
+    if length < k:
+        raise ValueError(f"a {k}-exposure clip needs at least {k} frames, got {length}")
+    out = []
+    for off in range(-(k - 1), k):
+        i = n + off
+        while i < 0:
+            i += k
+        while i >= length:
+            i -= k
+        out.append(i)
+    return out
+
+
+def auto_scale(net: HDRNet, height: int, width: int) -> tuple[int, int]:
+    """Multipliers (flow, heads) of the network's own flow and head scales for a frame size:
+    the smallest powers of two that bring the flow CNN's input under FLOW_MAX_SIDE and the
+    heads' under HEAD_MAX_SIDE. Small frames (the training sizes) run as trained: (1, 1)."""
+    side = max(height, width)
+
+    def mult(base: int, limit: int) -> int:
+        m = 1
+        while side / (base * m) > limit:
+            m *= 2
+        return m
+
+    return mult(net.flow_scale, FLOW_MAX_SIDE), mult(net.refine.scale, HEAD_MAX_SIDE)
+
+
+@contextlib.contextmanager
+def scaled(net: HDRNet, flow_mult: int, head_mult: int) -> Iterator[None]:
+    """Temporarily run the flow CNN and the heads at coarser resolution."""
+    saved = net.flow_scale, net.refine.scale, net.merge.scale
+    net.flow_scale = saved[0] * flow_mult
+    net.refine.scale, net.merge.scale = saved[1] * head_mult, saved[2] * head_mult
+    try:
+        yield
+    finally:
+        net.flow_scale, net.refine.scale, net.merge.scale = saved
+
+
+@dataclass
+class _Frame:
+    ldr: Tensor  # [1, 3, H, W]
+    lin: Tensor
+    ev: Tensor  # [1]
+
+
+class Reconstructor:
+    """Streams HDR frames out of an alternating-exposure clip.
+
+    Args:
+        model: an :class:`HDRNet`, a checkpoint path, or None for the shipped model.
+        num_exposures: which shipped model to load when ``model`` is None.
+        device: "cpu" (default), "cuda", "cuda:1", ...
+        precision: "fp32", or "fp16"/"bf16" (CUDA autocast).
+        threads: torch CPU threads (None leaves torch's setting).
+        scale: resolution multiplier of flow and heads (one int for both, or (flow, heads));
+            None picks :func:`auto_scale` per frame size.
+    """
+
+    def __init__(self, model: HDRNet | str | Path | None = None, num_exposures: int = 2,
+                 device: str | torch.device = "cpu", precision: str = "fp32",
+                 threads: int | None = None, scale: int | tuple[int, int] | None = None) -> None:
+        self.device = torch.device(device)
+        if precision not in ("fp32", "fp16", "bf16"):
+            raise ValueError(f"precision must be fp32, fp16 or bf16, got {precision!r}")
+        if precision != "fp32" and self.device.type != "cuda":
+            raise ValueError(f"{precision} autocast needs a CUDA device, got {self.device}")
+        self.precision = precision
+        if threads is not None:
+            torch.set_num_threads(int(threads))
+        net = model if isinstance(model, HDRNet) else load_model(model, num_exposures)
+        self.net = net.to(self.device).eval()
+        # the heads' convolutions run 2x faster in channels-last on oneDNN (benchmarks/speed.py)
+        self.net.refine.to(memory_format=torch.channels_last)
+        self.net.merge.to(memory_format=torch.channels_last)
+        self.scale = (scale, scale) if isinstance(scale, int) else scale
+
+    @property
+    def num_exposures(self) -> int:
+        return self.net.num_exposures
+
+    def _autocast(self) -> contextlib.AbstractContextManager:
+        if self.precision == "fp32":
+            return contextlib.nullcontext()
+        dtype = torch.float16 if self.precision == "fp16" else torch.bfloat16
+        return torch.autocast(self.device.type, dtype=dtype)
+
+    # ------------------------------------------------------------------ streaming core
+    @torch.inference_mode()
+    def stream(self, frames: Sequence | np.ndarray | Tensor | Callable[[int], np.ndarray],
+               exposures: Sequence[float], response: Response | str = "srgb",
+               length: int | None = None, only: Sequence[int] | None = None
+               ) -> Iterator[tuple[int, Tensor]]:
+        """Yield ``(index, hdr)`` for every frame, in order; ``hdr`` is (3, H, W) float32 on the
+        CPU, in EV-0 units.
+
+        Args:
+            frames: (T, H, W, 3) array / (T, 3, H, W) tensor of codes in [0, 1], a sequence of
+                (H, W, 3) arrays (e.g. :class:`hdrnet.io.LDRSequence`), or a function i -> frame.
+                Only the frames of the current window are held in memory.
+            exposures: EV of every frame.
+            response: the camera response (object or spec, e.g. "srgb", "gamma:2.2").
+            length: number of frames when ``frames`` is a function.
+            only: reconstruct just these frame indices (e.g. to resume); the frames and flows
+                they need are still read and computed, nothing else.
+        """
+        response = get_response(response)
+        get = frames if callable(frames) and not hasattr(frames, "__len__") else frames.__getitem__
+        total = len(frames) if length is None and hasattr(frames, "__len__") else length
+        if total is None:
+            raise ValueError("length is required when frames is a function")
+        if len(exposures) != total:
+            raise ValueError(f"{len(exposures)} exposures for {total} frames")
+        evs = [float(e) for e in exposures]
+        if not all(np.isfinite(evs)):
+            raise ValueError("exposures hold non-finite values")
+        k = self.num_exposures
+        distinct = sorted(set(evs))
+        if len(distinct) != k:
+            raise ValueError(f"the model is for {k} exposures but the clip has {len(distinct)} "
+                             f"distinct exposures {distinct}")
+        for i in range(k, total):
+            if evs[i] != evs[i - k]:
+                raise ValueError(f"frame {i}: exposure {evs[i]} breaks the {k}-exposure cycle "
+                                 f"(frame {i - k} has {evs[i - k]})")
+        frame_cache: OrderedDict[int, _Frame] = OrderedDict()
+        flow_cache: dict[tuple[int, int], tuple[Tensor, Tensor]] = {}
+        scale = None
+        todo = range(total) if only is None else sorted(set(int(i) for i in only))
+        for n in todo:
+            idx = window_indices(n, total, k)
+            for i in idx:
+                if i not in frame_cache:
+                    frame_cache[i] = self._load(get(i), evs[i], response)
+            ref = frame_cache[n]
+            if scale is None:
+                h, w = ref.ldr.shape[-2:]
+                scale = self.scale or auto_scale(self.net, h, w)
+            with scaled(self.net, *scale), self._autocast():
+                flows_ref_to, flows_to_ref = [], []
+                for i in idx:
+                    if i == n:
+                        zero = ref.ldr.new_zeros((1, 2, *ref.ldr.shape[-2:]))
+                        flows_ref_to.append(zero)
+                        flows_to_ref.append(zero)
+                        continue
+                    key = (min(n, i), max(n, i))
+                    if key not in flow_cache:
+                        a, b = frame_cache[key[0]], frame_cache[key[1]]
+                        f_ab, f_ba, _ = self.net.pair_flows(a.lin, a.ev, a.ldr, b.lin, b.ev, b.ldr)
+                        flow_cache[key] = (f_ab.float(), f_ba.float())
+                    f_ab, f_ba = flow_cache[key]
+                    fwd, bwd = (f_ab, f_ba) if key[0] == n else (f_ba, f_ab)
+                    flows_ref_to.append(fwd)
+                    flows_to_ref.append(bwd)
+                ldr = torch.stack([frame_cache[i].ldr[0] for i in idx])[None]
+                lin = torch.stack([frame_cache[i].lin[0] for i in idx])[None]
+                ev = torch.stack([frame_cache[i].ev[0] for i in idx])[None]
+                out = self.net.reconstruct(ldr, ev, lin, torch.stack(flows_ref_to, 1),
+                                           torch.stack(flows_to_ref, 1))
+            yield n, out["hdr"][0].float().cpu()
+            # keep only what later windows can still use: memory stays flat
+            lowest = n + 1 - (k - 1)
+            for i in [i for i in frame_cache if i < lowest]:
+                del frame_cache[i]
+            for key in [key for key in flow_cache if key[0] < lowest]:
+                del flow_cache[key]
+
+    def _load(self, frame: np.ndarray | Tensor, ev: float, response: Response) -> _Frame:
+        t = torch.as_tensor(np.asarray(frame) if not torch.is_tensor(frame) else frame)
+        t = t.to(torch.float32)
+        if t.ndim != 3:
+            raise ValueError(f"a frame must be (H, W, 3) or (3, H, W), got {tuple(t.shape)}")
+        if t.shape[-1] == 3 and t.shape[0] != 3:
+            t = t.permute(2, 0, 1)
+        ldr = t.contiguous()[None].to(self.device)
+        if not torch.isfinite(ldr).all():
+            raise ValueError("frame holds non-finite values")
+        ldr = ldr.clamp(0.0, 1.0)
+        return _Frame(ldr=ldr, lin=response.inverse(ldr),
+                      ev=torch.tensor([ev], dtype=torch.float32, device=self.device))
+
+    # ------------------------------------------------------------------ conveniences
+    def reconstruct(self, frames: Sequence | np.ndarray | Tensor, exposures: Sequence[float],
+                    response: Response | str = "srgb") -> Tensor:
+        """All HDR frames at once, (T, 3, H, W). For long clips prefer :meth:`stream`."""
+        return torch.stack([hdr for _, hdr in self.stream(frames, exposures, response)])
+
+    def window_batch(self, ldr: Tensor, ev: Tensor, response: Response | str = "srgb") -> Tensor:
+        """The network's batch forward on ready windows (B, N, 3, H, W), (B, N) -> (B, 3, H, W)."""
+        response = get_response(response)
+        with torch.inference_mode(), self._autocast():
+            ldr = ldr.to(self.device)
+            out = self.net(ldr, ev.to(self.device), response.inverse(ldr))
+        return out["hdr"].float().cpu()
