@@ -3,6 +3,7 @@
     hdrnet fit|validate|test|predict -c configs/....yaml   (LightningCLI)
     hdrnet synth --output DIR ...                         (synthetic clip with ground truth)
     hdrnet reconstruct INPUT --exposures=-2,1 --output DIR (HDR from footage)
+    hdrnet export CKPT OUT.pt                             (training checkpoint -> weights)
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ __all__ = ["main", "HDRNetCLI"]
 _SUBCOMMANDS = {
     "synth": "hdrnet.data.synth_cli",
     "reconstruct": "hdrnet.reconstruct_cli",
+    "export": "hdrnet.export_cli",
 }
 
 

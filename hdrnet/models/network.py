@@ -249,7 +249,7 @@ class HDRNet(nn.Module):
         def per_group(x: Tensor) -> Tensor:  # [kB, ...] -> [B, k, ...]
             return x.reshape(k, b, *x.shape[1:]).transpose(0, 1)
 
-        hdr = self._merge(lin[:, c], ev_ref, per_group(missing), per_group(code_a),
+        hdr = self.merge_candidates(lin[:, c], ev_ref, per_group(missing), per_group(code_a),
                           per_group(code_b), per_group(occ_a), per_group(occ_b), per_group(ev_k))
         return {
             "hdr": hdr,
@@ -262,7 +262,7 @@ class HDRNet(nn.Module):
             "flow_to_ref": flow_to_ref,
         }
 
-    def _merge(self, ref_lin: Tensor, ev_ref: Tensor, missing: Tensor, code_a: Tensor,
+    def merge_candidates(self, ref_lin: Tensor, ev_ref: Tensor, missing: Tensor, code_a: Tensor,
                code_b: Tensor, occ_a: Tensor, occ_b: Tensor, ev_k: Tensor) -> Tensor:
         """Merge head over the candidates [ref, L_1..L_k, warps a_1..a_k, b_1..b_k].
 

@@ -1,0 +1,260 @@
+"""Quality benchmark on held-out synthetic clips (seeds never used for training).
+
+    python benchmarks/quality.py                 # full: 2- and 3-exposure, slow and fast motion
+    python benchmarks/quality.py --quick         # tiny, for CI
+
+Scores PSNR-T, PSNR-L and SSIM-T (shared/DESIGN.md; means over frames) of:
+- hdrnet (shipped model) and its ablations: without occlusion fixing, without refinement
+  (the heads' priors alone), and the CNN-only flow input (a model trained without exposure
+  matching, when its weights are given with --cnn-only-weights);
+- the same merge without alignment (zero flow: neighbours used as they are);
+- a classical pipeline: OpenCV DIS optical flow between exposure-matched frames, then the same
+  occlusion test, refinement and merge;
+- the oracle: the true missing exposure of the same instant, perfectly aligned, then the same
+  merge.
+Writes a Markdown table and a PNG grid (inputs, result, ground truth, error, flow).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from hdrnet.camera import mu_law, normalize_hdr
+from hdrnet.inference import load_model
+from hdrnet.metrics import hdr_metrics
+from hdrnet.models.network import CANONICAL, HDRNet
+
+#: first seed of the benchmark's clips; training and validation use seeds far below it
+BENCH_SEED = 900_000
+
+
+def dis_flow(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """OpenCV DIS flow a->b of two (H, W) uint8 images, (2, H, W) float32."""
+    import cv2
+
+    dis = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_MEDIUM)
+    flow = dis.calc(a, b, None)  # [H, W, 2]
+    return np.ascontiguousarray(flow.transpose(2, 0, 1))
+
+
+def _gray8(lin: torch.Tensor) -> np.ndarray:
+    code = CANONICAL.forward(lin.clamp(0, 1)).mean(0)
+    return (code.numpy() * 255 + 0.5).astype(np.uint8)
+
+
+def dis_flows(sample: dict) -> tuple[torch.Tensor, torch.Tensor]:
+    """DIS flows reference<->each neighbour, on exposure-matched frames (the darker frame gained
+    to the brighter one's EV and clipped). Returns (1, N, 2, H, W) x 2."""
+    lin, ev = sample["lin"], sample["ev"]
+    n = lin.shape[0]
+    c = n // 2
+    ref_to, to_ref = torch.zeros(1, n, 2, *lin.shape[-2:]), torch.zeros(1, n, 2, *lin.shape[-2:])
+    for i in range(n):
+        if i == c:
+            continue
+        gain_r = 2.0 ** max(float(ev[i] - ev[c]), 0.0)
+        gain_i = 2.0 ** max(float(ev[c] - ev[i]), 0.0)
+        a, b = _gray8(lin[c] * gain_r), _gray8(lin[i] * gain_i)
+        ref_to[0, i] = torch.from_numpy(dis_flow(a, b))
+        to_ref[0, i] = torch.from_numpy(dis_flow(b, a))
+    return ref_to, to_ref
+
+
+@torch.no_grad()
+def oracle_hdr(net: HDRNet, sample: dict) -> torch.Tensor:
+    """The same merge with the true missing exposure(s), perfectly aligned, nothing occluded."""
+    lin, ev = sample["lin"][None], sample["ev"][None]
+    c = lin.shape[1] // 2
+    code = CANONICAL.forward(sample["oracle_lin"][None])  # [1, k, 3, H, W]
+    zeros = torch.zeros_like(code[:, :, :1])
+    return net.merge_candidates(lin[:, c], ev[:, c], code, code, code, zeros, zeros,
+                                sample["oracle_ev"][None])
+
+
+@torch.no_grad()
+def run_method(net: HDRNet, sample: dict, method: str) -> tuple[torch.Tensor, torch.Tensor | None]:
+    """HDR (3, H, W) of one sample by one method, and the flow ref->first neighbour it used."""
+    ldr, lin, ev = sample["ldr"][None], sample["lin"][None], sample["ev"][None]
+    c = ldr.shape[1] // 2
+    if method == "oracle":
+        return oracle_hdr(net, sample)[0], None
+    if method in ("hdrnet", "cnn_only"):
+        out = net(ldr, ev, lin)
+    elif method == "no_occlusion_fixing":
+        net.occlusion_fixing = False
+        try:
+            out = net(ldr, ev, lin)
+        finally:
+            net.occlusion_fixing = True
+    elif method == "no_refinement":
+        net.refinement = False
+        try:
+            out = net(ldr, ev, lin)
+        finally:
+            net.refinement = True
+    elif method == "no_alignment":
+        zero = torch.zeros(1, ldr.shape[1], 2, *ldr.shape[-2:])
+        out = net.reconstruct(ldr, ev, lin, zero, zero)
+    elif method == "dis":
+        ref_to, to_ref = dis_flows(sample)
+        out = net.reconstruct(ldr, ev, lin, ref_to, to_ref)
+    else:
+        raise ValueError(method)
+    return out["hdr"][0], out["flow_ref_to"][0, c - 1]
+
+
+def flow_to_rgb(flow: torch.Tensor, max_mag: float | None = None) -> np.ndarray:
+    """Colour-code a (2, H, W) flow: hue = direction, saturation = magnitude."""
+    import colorsys
+
+    u, v = flow[0].numpy(), flow[1].numpy()
+    mag = np.sqrt(u**2 + v**2)
+    top = max_mag or max(float(np.percentile(mag, 99)), 1e-6)
+    ang = (np.arctan2(-v, -u) / np.pi + 1) / 2
+    sat = np.clip(mag / top, 0, 1)
+    hsv_to_rgb = np.vectorize(colorsys.hsv_to_rgb)
+    r, g, b = hsv_to_rgb(ang, sat, np.ones_like(ang))
+    return np.stack([r, g, b], -1).astype(np.float32)
+
+
+def _tm(hdr: torch.Tensor, ev_min: float) -> np.ndarray:
+    return mu_law(normalize_hdr(hdr, ev_min)).permute(1, 2, 0).numpy()
+
+
+def make_grid(rows: list[list[np.ndarray]], path: Path) -> None:
+    """Write rows of (H, W, 3) float images as one PNG."""
+    from hdrnet.io import write_ldr
+
+    h, w = rows[0][0].shape[:2]
+    cols = max(len(r) for r in rows)
+    pad = 4
+    grid = np.ones(((h + pad) * len(rows), (w + pad) * cols, 3), np.float32)
+    for i, row in enumerate(rows):
+        for j, img in enumerate(row):
+            grid[i * (h + pad):i * (h + pad) + h, j * (w + pad):j * (w + pad) + w] = img
+    write_ldr(path, np.clip(grid, 0, 1), bits=8)
+
+
+def evaluate(args: argparse.Namespace) -> list[dict]:
+    from hdrnet.data.datasets import SyntheticHDRVideoDataset
+
+    torch.set_num_threads(args.threads)
+    nets = {}
+    for k in (2, 3):
+        try:
+            nets[k] = load_model(args.weights.format(k=k) if args.weights else None, k)
+        except ValueError as exc:
+            print(f"skipping {k} exposures: {exc}", file=sys.stderr)
+    cnn_only = load_model(args.cnn_only_weights) if args.cnn_only_weights else None
+    patterns = {2: [-2.0, 1.0], 3: [-2.0, 0.0, 2.0]}
+    results, grid_rows = [], []
+    for k, net in nets.items():
+        for motion in args.motions.split(","):
+            ds = SyntheticHDRVideoDataset(args.samples, size=(args.size, args.size),
+                                          exposures=tuple(patterns[k]),
+                                          seed=BENCH_SEED + 1000 * k + (0 if motion == "slow" else 500),
+                                          motion=motion)
+            methods = ["hdrnet", "no_occlusion_fixing", "no_refinement", "no_alignment", "dis",
+                       "oracle"]
+            if cnn_only is not None and k == cnn_only.num_exposures:
+                methods.insert(1, "cnn_only")
+            scores: dict[str, dict[str, list[float]]] = {m: {} for m in methods}
+            seconds: dict[str, float] = {m: 0.0 for m in methods}
+            for s in range(len(ds)):
+                sample = ds[s]
+                ev_min = float(sample["ev"].min())
+                outs = {}
+                for m in methods:
+                    t = time.perf_counter()
+                    hdr, flow = run_method(cnn_only if m == "cnn_only" else net, sample, m)
+                    seconds[m] += time.perf_counter() - t
+                    outs[m] = (hdr, flow)
+                    met = hdr_metrics(hdr[None], sample["hdr"][None], ev_min)
+                    for name, v in met.items():
+                        scores[m].setdefault(name, []).append(float(v))
+                if s == 0 and len(grid_rows) < 4:
+                    c = sample["ldr"].shape[0] // 2
+                    hdr, flow = outs["hdrnet"]
+                    err = (torch.from_numpy(_tm(hdr, ev_min) - _tm(sample["hdr"], ev_min))
+                           .abs().mean(-1, keepdim=True) * 5).clamp(0, 1).expand(-1, -1, 3).numpy()
+                    grid_rows.append(
+                        [sample["ldr"][i].permute(1, 2, 0).numpy() for i in range(len(sample["ldr"]))]
+                        + [_tm(hdr, ev_min), _tm(sample["hdr"], ev_min), err,
+                           flow_to_rgb(flow), _tm(outs["dis"][0], ev_min)])
+                    _ = c
+            for m in methods:
+                row = {"exposures": k, "motion": motion, "method": m, "samples": len(ds),
+                       "s_per_sample": seconds[m] / len(ds)}
+                row.update({name: float(np.mean(v)) for name, v in scores[m].items()})
+                results.append(row)
+                print(f"{k}-exp {motion:6s} {m:22s} PSNR-T {row['psnr_t']:6.2f}  "
+                      f"PSNR-L {row['psnr_l']:6.2f}  SSIM-T {row['ssim_t']:.4f}")
+    out = Path(args.output)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    if grid_rows:
+        make_grid(grid_rows, out.with_suffix(".png"))
+    return results
+
+
+LABELS = {
+    "hdrnet": "hdrnet (shipped model)",
+    "cnn_only": "hdrnet, CNN-only flow input (no exposure matching)",
+    "no_occlusion_fixing": "hdrnet without occlusion fixing",
+    "no_refinement": "hdrnet without refinement (head priors only)",
+    "no_alignment": "same merge, no alignment (zero flow)",
+    "dis": "OpenCV DIS flow (exposure-matched) + same merge",
+    "oracle": "oracle: true missing exposure, same merge",
+}
+
+
+def to_markdown(results: list[dict], args: argparse.Namespace) -> str:
+    lines = [f"Held-out synthetic clips: {results[0]['samples']} windows per row at "
+             f"{args.size}x{args.size}, seeds from {BENCH_SEED} (training uses seeds < 10^6 "
+             f"of another range). `python benchmarks/quality.py"
+             f"{' --quick' if args.quick else ''}`.", "",
+             "| exposures | motion | method | PSNR-T | PSNR-L | SSIM-T | s/window (CPU) |",
+             "|---|---|---|---|---|---|---|"]
+    for r in results:
+        lines.append(f"| {r['exposures']} | {r['motion']} | {LABELS[r['method']]} | "
+                     f"{r['psnr_t']:.2f} | {r['psnr_l']:.2f} | {r['ssim_t']:.4f} | "
+                     f"{r['s_per_sample']:.3f} |")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument("--samples", type=int, default=24, help="windows per pattern and motion")
+    p.add_argument("--size", type=int, default=256)
+    p.add_argument("--motions", default="slow,fast")
+    p.add_argument("--weights", default=None,
+                   help="weights path template with {k} (default: the shipped models)")
+    p.add_argument("--cnn-only-weights", default=None,
+                   help="a model trained with exposure_matched: false, for the ablation")
+    p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--quick", action="store_true", help="2 windows of 64x64 per row (CI)")
+    p.add_argument("--output", default="bench_out/quality.md")
+    args = p.parse_args(argv)
+    if args.quick:
+        args.samples, args.size = 2, 64
+    results = evaluate(args)
+    if not results:
+        print("no model to evaluate", file=sys.stderr)
+        return 1
+    md = to_markdown(results, args)
+    out = Path(args.output)
+    out.write_text(md)
+    out.with_suffix(".json").write_text(json.dumps(results, indent=1))
+    print(md)
+    print(f"wrote {out} and {out.with_suffix('.png')}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
