@@ -19,7 +19,7 @@ _SUBCOMMANDS = {
 }
 
 
-def _lightning_cli(args: list[str]) -> int:
+def _lightning_cli(args: list[str], from_argv: bool) -> int:
     from lightning.pytorch.cli import LightningCLI
 
     from hdrnet.module import HDRVideoModule
@@ -38,7 +38,7 @@ def _lightning_cli(args: list[str]) -> int:
     HDRNetCLI(
         HDRVideoModule,
         DataModule,
-        args=args,
+        args=None if from_argv else args,
         save_config_kwargs={"overwrite": True},
         trainer_defaults={
             "logger": {"class_path": "lightning.pytorch.loggers.CSVLogger",
@@ -56,7 +56,7 @@ def main(argv: list[str] | None = None) -> int:
 
         module = importlib.import_module(_SUBCOMMANDS[args[0]])
         return int(module.main(args[1:]) or 0)
-    return _lightning_cli(args)
+    return _lightning_cli(args, from_argv=argv is None)
 
 
 if __name__ == "__main__":

@@ -42,17 +42,20 @@ class HDRLoss(nn.Module):
         flow_level_weights: weights of the flow pyramid levels, coarsest first; every level is
             upsampled and scored in full-resolution pixels, so the finest weighs most.
         well_exposed_sigma: σ of the well-exposedness weight in α (Mertens et al.: 0.2).
+        ec_motion_scale: the E_c motion term runs the flow CNN at 1/ec_motion_scale of its
+            usual resolution (2: a quarter of the cost; the term only has to see motion).
     """
 
     def __init__(self, hdr: float = 1.0, missing: float = 0.5, ec_grad: float = 1.0,
                  ec_motion: float = 0.01, et: float = 0.1, flow: float = 0.01,
                  flow_level_weights: tuple[float, ...] = (0.1, 0.2, 0.3, 0.4),
-                 well_exposed_sigma: float = 0.2) -> None:
+                 well_exposed_sigma: float = 0.2, ec_motion_scale: int = 2) -> None:
         super().__init__()
         self.weights = {"hdr": hdr, "missing": missing, "ec_grad": ec_grad,
                         "ec_motion": ec_motion, "et": et, "flow": flow}
         self.flow_level_weights = list(flow_level_weights)
         self.well_exposed_sigma = well_exposed_sigma
+        self.ec_motion_scale = int(ec_motion_scale)
 
     @property
     def needs_flow_levels(self) -> bool:
@@ -105,7 +108,12 @@ class HDRLoss(nn.Module):
         ldr_ref = batch["ldr"][:, c].repeat(k, 1, 1, 1)
         code_l = out["missing"].transpose(0, 1).flatten(0, 1)
         lin_l = CANONICAL.inverse(code_l)
-        f_rl, f_lr, _ = net.pair_flows(lin_ref, ev_ref, ldr_ref, lin_l, ev_l, code_l)
+        saved = net.flow_scale
+        net.flow_scale = saved * self.ec_motion_scale
+        try:
+            f_rl, f_lr, _ = net.pair_flows(lin_ref, ev_ref, ldr_ref, lin_l, ev_l, code_l)
+        finally:
+            net.flow_scale = saved
         beta = (1.0 - occlusion_mask(f_rl, f_lr)).detach()
         return (beta * _charbonnier(f_rl).sum(1, keepdim=True)).mean()
 

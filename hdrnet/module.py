@@ -78,7 +78,7 @@ class HDRVideoModule(L.LightningModule):
         terms = self.loss(out, batch, self.net)
         bs = batch["ldr"].shape[0]
         on_step = stage == "train"
-        self.log_dict({f"{stage}/{k}": v.detach() for k, v in terms.items()},
+        self.log_dict({f"{stage}/{k}": v.detach() for k, v in terms.items() if k != "loss"},
                       on_step=on_step, on_epoch=not on_step, batch_size=bs,
                       prog_bar=False, sync_dist=not on_step)
         self.log(f"{stage}/loss", terms["loss"].detach(), on_step=on_step,

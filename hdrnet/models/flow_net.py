@@ -68,6 +68,11 @@ class MultiExposureFlowNet(nn.Module):
         self.combine8 = _Combine(f16, f8, f8)
         self.combine4 = _Combine(f8, c2, c2)
         self.combine2 = _Combine(c2, c1, c1)
+        # start from zero flow: a random initial flow makes every pixel look occluded
+        for head in (self.predict16, self.combine8.predict, self.combine4.predict,
+                     self.combine2.predict):
+            nn.init.zeros_(head.weight)
+            nn.init.zeros_(head.bias)
 
     def encode(self, image: Tensor, is_dark: Tensor) -> list[Tensor]:
         """Feature pyramid of each image from the stream of its role ((B, 3, H, W), (B,))."""

@@ -1,0 +1,353 @@
+"""Tests of the datasets, the data module and ``hdrnet synth`` (hdrnet.data)."""
+
+from __future__ import annotations
+
+import math
+from itertools import pairwise, product
+
+import numpy as np
+import pytest
+import torch
+from test_synthetic import WARP_MEDIAN_TOL, erode, warp
+
+from hdrnet.camera import mu_law, normalize_hdr
+from hdrnet.data.datamodule import HDRVideoDataModule
+from hdrnet.data.datasets import (
+    SEED_STRIDE,
+    CachedDataset,
+    HDRFolderDataset,
+    LDRClipDataset,
+    SyntheticHDRVideoDataset,
+    exposure_cycle,
+    flip_rotate,
+    oracle_exposures,
+)
+from hdrnet.data.synth_cli import main as synth_main
+from hdrnet.data.synthetic import generate_clip
+
+SYNTH_KEYS = {"ldr", "lin", "ev", "hdr", "flow_ref_to", "flow_to_ref", "occ_ref_to", "has_flow",
+              "oracle_ldr", "oracle_lin", "oracle_ev"}
+
+
+def well_exposed_ratio(lin: torch.Tensor, ev: float, hdr: torch.Tensor) -> torch.Tensor:
+    """Median of (lin / 2^ev) / hdr where the code is well exposed."""
+    ok = (lin > 0.05) & (lin < 0.8)
+    return ((lin[ok] / 2.0**ev) / hdr[ok].clamp_min(1e-8)).median()
+
+
+@pytest.fixture(autouse=True, scope="module")
+def one_thread():
+    """Run on one intra-op thread: these tensors are small, and on a shared machine extra
+    threads spin and wait on each other (a 2-core box ran these tests 5x slower with two)."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+# ----------------------------------------------------------------------------- patterns
+def test_exposure_cycle_and_oracle_order():
+    assert exposure_cycle([-2, 1], phase=0, num_frames=3).tolist() == [1, -2, 1]
+    assert exposure_cycle([-2, 1], phase=1, num_frames=3).tolist() == [-2, 1, -2]
+    assert exposure_cycle([-2, 0, 2], phase=0, num_frames=5).tolist() == [0, 2, -2, 0, 2]
+    assert exposure_cycle([-2, 0, 2], 1, 5, offset=0.5).tolist() == [2.5, -1.5, 0.5, 2.5, -1.5]
+    # the exposure of frame c - d, d = 1..K-1
+    assert oracle_exposures([-2, 0, 2], phase=0).tolist() == [2, 0]
+    assert oracle_exposures([-2, 1], phase=1).tolist() == [-2]
+
+
+@pytest.mark.parametrize("exposures", [(-2.0, 1.0), (-2.0, 0.0, 2.0)])
+def test_synthetic_sample_contract(exposures):
+    k = len(exposures)
+    n, c = 2 * k - 1, k - 1
+    ds = SyntheticHDRVideoDataset(2 * k, size=(48, 64), exposures=exposures, seed=3)
+    phases = set()
+    for i in range(len(ds)):
+        s = ds[i]
+        assert set(s) == SYNTH_KEYS
+        assert s["ldr"].shape == s["lin"].shape == (n, 3, 48, 64)
+        assert s["hdr"].shape == (3, 48, 64)
+        assert s["flow_ref_to"].shape == s["flow_to_ref"].shape == (n, 2, 48, 64)
+        assert s["occ_ref_to"].shape == (n, 1, 48, 64)
+        assert s["oracle_ldr"].shape == s["oracle_lin"].shape == (k - 1, 3, 48, 64)
+        assert s["ev"].shape == (n,) and s["oracle_ev"].shape == (k - 1,)
+        assert s["has_flow"].dtype == torch.bool and s["has_flow"].ndim == 0 and s["has_flow"]
+        assert all(v.dtype == torch.float32 for key, v in s.items() if key != "has_flow")
+        assert 0 <= s["ldr"].min() and s["ldr"].max() <= 1
+        assert 0 <= s["lin"].min() and s["lin"].max() <= 1
+        assert s["flow_ref_to"][c].abs().max() == 0 and s["flow_to_ref"][c].abs().max() == 0
+        assert s["occ_ref_to"][c].abs().max() == 0
+        # the cycle runs along the frames; the oracle holds frame c-d's exposures
+        evs = s["ev"].tolist()
+        phase = exposures.index(evs[c])
+        phases.add(phase)
+        assert evs == exposure_cycle(exposures, phase, n).tolist()
+        assert s["oracle_ev"].tolist() == [evs[c - d] for d in range(1, k)]
+        # lin, ev and hdr agree: lin / 2^ev = hdr where well exposed
+        assert well_exposed_ratio(s["lin"][c], evs[c], s["hdr"]) == pytest.approx(1, rel=0.05)
+        for d in range(k - 1):
+            ratio = well_exposed_ratio(s["oracle_lin"][d], float(s["oracle_ev"][d]), s["hdr"])
+            assert ratio == pytest.approx(1.0, rel=0.05)
+    assert phases == set(range(k))  # every phase of the cycle is a reference
+
+
+def test_synthetic_dataset_determinism_and_seeds():
+    a = SyntheticHDRVideoDataset(3, size=32, seed=0)
+    b = SyntheticHDRVideoDataset(3, size=32, seed=0)
+    other = SyntheticHDRVideoDataset(3, size=32, seed=1)
+    for key in ("ldr", "hdr", "flow_ref_to", "oracle_ldr"):
+        assert torch.equal(a[2][key], b[2][key])
+    assert torch.equal(a[-1]["ldr"], a[2]["ldr"])
+    assert not torch.equal(a[0]["hdr"], other[0]["hdr"])
+    assert not torch.equal(a[0]["hdr"], a[1]["hdr"])
+    assert a.sample_seed(2) == 2 and other.sample_seed(0) == SEED_STRIDE
+    with pytest.raises(IndexError):
+        a[3]
+    with pytest.raises(ValueError, match="distinct"):
+        SyntheticHDRVideoDataset(1, exposures=(-2.0, -2.0))
+    with pytest.raises(ValueError, match="ev_jitter"):
+        SyntheticHDRVideoDataset(1, ev_jitter=-1.0)
+    with pytest.raises(ValueError, match="size"):
+        SyntheticHDRVideoDataset(1, size=(4, 4))
+
+
+def test_ev_jitter_keeps_gaps():
+    ds = SyntheticHDRVideoDataset(6, size=32, exposures=(-2.0, 1.0), ev_jitter=0.5)
+    offsets = []
+    for i in range(len(ds)):
+        ev = ds[i]["ev"]
+        assert abs(float(ev[1] - ev[0])) == pytest.approx(3.0, abs=1e-5)
+        offsets.append(float(ev.min()) + 2.0)
+    assert all(abs(o) <= 0.5 for o in offsets) and len({round(o, 4) for o in offsets}) > 3
+
+
+# ----------------------------------------------------------------------------- augmentation
+def _warp_error(frames: torch.Tensor, flows: torch.Tensor, occ: torch.Tensor, c: int, i: int):
+    valid = erode(occ[i] < 0.5, 2)[0]
+    t = lambda x: mu_law(normalize_hdr(x, -2.0))
+    return (t(warp(frames[i], flows[i])) - t(frames[c])).abs()[:, valid]
+
+
+def test_flip_rotate_keeps_flow_correct():
+    """After every flip/rotation the flow still warps frame i onto the reference."""
+    clip = generate_clip(3, 64, 64, seed=11)
+    c = 1
+    flows = torch.stack([clip.flow(c, i) for i in range(3)])
+    occ = torch.stack([clip.occlusion(c, i) for i in range(3)])
+    sample = {"hdr": clip.hdr[c], "ldr": clip.hdr, "flow_ref_to": flows, "occ_ref_to": occ,
+              "ev": torch.zeros(3)}
+    base = [_warp_error(clip.hdr, flows, occ, c, i).median() for i in (0, 2)]
+    for hflip, vflip, rot in product((False, True), (False, True), range(4)):
+        out = flip_rotate(sample, hflip, vflip, rot)
+        assert torch.equal(out["ev"], sample["ev"])
+        assert torch.equal(out["hdr"], out["ldr"][c])
+        for i, b in zip((0, 2), base):
+            err = _warp_error(out["ldr"], out["flow_ref_to"], out["occ_ref_to"], c, i)
+            assert err.median() < WARP_MEDIAN_TOL
+            # warping commutes with grid flips and quarter turns: the same errors
+            assert err.median() == pytest.approx(float(b), abs=1e-5)
+    # a wrong sign is caught by the same measure
+    bad = dict(sample, flow_ref_to=flows * torch.tensor([-1.0, 1.0])[:, None, None])
+    assert _warp_error(clip.hdr, bad["flow_ref_to"], occ, c, 0).median() > 2 * base[0]
+
+
+def test_dataset_augmentation_is_a_flip_rotation_of_the_plain_sample():
+    kw = {"num_samples": 4, "size": 48, "exposures": (-2.0, 1.0), "seed": 5}
+    plain, aug = SyntheticHDRVideoDataset(**kw), SyntheticHDRVideoDataset(**kw, augment=True)
+    changed = 0
+    for i in range(len(plain)):
+        p, a = plain[i], aug[i]
+        matches = [t for t in product((False, True), (False, True), range(4))
+                   if torch.equal(flip_rotate(p, *t)["ldr"], a["ldr"])]
+        assert matches, "augmented sample is not a flip/rotation of the plain one"
+        ref = flip_rotate(p, *matches[0])
+        for key in SYNTH_KEYS:
+            assert torch.allclose(ref[key], a[key]), key
+        changed += not torch.equal(p["ldr"], a["ldr"])
+    assert changed > 0
+
+
+# ----------------------------------------------------------------------------- HDR folders
+def _write_hdr_sequences(root, count=2, frames=4, size=(72, 96)):
+    from hdrnet.io import write_exr
+
+    for s in range(count):
+        clip = generate_clip(frames, *size, seed=100 + s)
+        for i in range(frames):
+            # arbitrary source units (x 37) that the dataset must normalise away
+            write_exr(root / f"seq{s}" / f"{i:05d}.exr", clip.hdr[i] * 37.0)
+
+
+def test_hdr_folder_dataset(tmp_path):
+    from hdrnet.io import InputError
+
+    _write_hdr_sequences(tmp_path)
+    (tmp_path / "short").mkdir()  # too short: ignored
+    ds = HDRFolderDataset(tmp_path, exposures=(-2.0, 1.0), size=48, num_samples=4, seed=2)
+    assert len(ds.sequences) == 2 and len(ds) == 4
+    for i in range(len(ds)):
+        s = ds[i]
+        assert set(s) == SYNTH_KEYS
+        assert s["ldr"].shape == (3, 3, 48, 48) and s["hdr"].shape == (3, 48, 48)
+        assert not s["has_flow"] and s["flow_ref_to"].abs().max() == 0
+        assert s["occ_ref_to"].abs().max() == 0
+        # the window's 99.9th percentile lands within a stop (plus the camera's gain and white
+        # balance jitter, < 0.4 stop) of the darkest exposure's saturation point
+        level = torch.quantile(s["hdr"].amax(0).flatten(), 0.999)
+        stops = math.log2(float(level)) - (-float(s["ev"].min()))
+        assert -1.5 <= stops <= 1.5, stops
+    assert torch.equal(ds[1]["ldr"], ds[1]["ldr"])
+    with pytest.raises(InputError):
+        HDRFolderDataset(tmp_path / "short", size=48)
+    with pytest.raises(InputError):
+        HDRFolderDataset(tmp_path / "missing", size=48)
+
+
+# ----------------------------------------------------------------------------- synth CLI
+def test_synth_cli_writes_a_readable_clip(tmp_path, capsys):
+    from hdrnet.io import read_exr, read_ldr, read_sidecar
+
+    out = tmp_path / "clip"
+    rc = synth_main(["--output", str(out), "--frames", "5", "--size", "64x48",
+                     "--exposures", "-2,1", "--seed", "2"])
+    assert rc == 0
+    printed = capsys.readouterr().out
+    assert "preview.png" in printed and str(out / "gt") in printed
+    names = [f"frame_{i:04d}" for i in range(5)]
+    assert all((out / "ldr" / f"{n}.png").is_file() for n in names)
+    assert read_sidecar(out / "ldr" / "exposures.csv", [f"{n}.png" for n in names]) == \
+        [-2.0, 1.0, -2.0, 1.0, -2.0]
+    image, attrs = read_exr(out / "gt" / "frame_0003.exr")
+    assert image.shape == (48, 64, 3) and attrs["frame_index"] == 3 and attrs["ev"] == 1.0
+    frame, bits = read_ldr(out / "ldr" / "frame_0001.png")
+    assert bits == 8 and frame.shape == (48, 64, 3)
+    fwd = np.load(out / "flow" / "fwd_0000.npy")
+    bwd = np.load(out / "flow" / "bwd_0003.npy")
+    assert fwd.shape == bwd.shape == (2, 48, 64) and fwd.dtype == np.float32
+    assert not (out / "flow" / "fwd_0004.npy").exists()
+    assert (out / "flow" / "occ_fwd_0000.png").is_file()
+    assert (out / "flow" / "occ_bwd_0003.png").is_file()
+    assert (out / "preview" / "frame_0004.png").is_file() and (out / "preview.png").is_file()
+
+    # the written clip is a test set: LDRClipDataset windows of 3 frames
+    for root in (out, tmp_path):  # the clip itself, or a folder of clips
+        ds = LDRClipDataset(root, frames_per_sample=3, response="srgb")
+        assert len(ds) == 3
+        s = ds[1]  # reference frame 2
+        assert ds.reference(1)[1] == "frame_0002"
+        assert s["ldr"].shape == (3, 3, 48, 64) and s["ev"].tolist() == [1.0, -2.0, 1.0]
+        assert torch.allclose(s["ldr"][0], torch.from_numpy(frame).permute(2, 0, 1))
+        gt, _ = read_exr(out / "gt" / "frame_0002.exr")
+        assert torch.equal(s["hdr"], torch.from_numpy(gt).permute(2, 0, 1))
+        assert not s["has_flow"] and "oracle_ldr" not in s
+        assert well_exposed_ratio(s["lin"][1], -2.0, s["hdr"]) == pytest.approx(1.0, rel=0.1)
+
+
+def test_synth_cli_16_bit_and_spaced_negative_exposures(tmp_path):
+    from hdrnet.io import read_ldr
+
+    out = tmp_path / "c16"
+    assert synth_main(["--output", str(out), "--frames", "2", "--size", "40",
+                       "--exposures", "-3,0", "--bits", "16", "--response", "random",
+                       "--motion", "slow"]) == 0
+    frame, bits = read_ldr(out / "ldr" / "frame_0000.png")
+    assert bits == 16 and frame.shape == (40, 40, 3)
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--frames", "1"], "--frames"),
+    (["--exposures", "-2,-2"], "--exposures"),
+    (["--exposures", "a,b"], "--exposures"),
+    (["--size", "10x10"], "--size"),
+    (["--response", "nonsense"], "--response"),
+    (["--motion", "warp"], "--motion"),
+    (["--bits", "12"], "--bits"),
+])
+def test_synth_cli_errors(tmp_path, capsys, argv, message):
+    rc = synth_main(["--output", str(tmp_path / "x"), "--size", "32", *argv])
+    err = capsys.readouterr().err
+    assert rc == 2
+    assert err.count("\n") == 1 and err.startswith("hdrnet synth: error:") and message in err
+
+
+# ----------------------------------------------------------------------------- cache
+def test_cached_dataset_round_trip(tmp_path):
+    from hdrnet.io import InputError
+
+    ds = SyntheticHDRVideoDataset(2, size=32, seed=9)
+    folder = CachedDataset.write(ds, tmp_path / "val")
+    cached = CachedDataset(folder)
+    assert len(cached) == 2
+    for i in range(2):
+        a, b = ds[i], cached[i]
+        assert set(a) == set(b) and all(torch.equal(a[k], b[k]) for k in a)
+    with pytest.raises(InputError, match="overwrite"):
+        CachedDataset.write(ds, folder)
+    CachedDataset.write(SyntheticHDRVideoDataset(1, size=32, seed=9), folder, overwrite=True)
+    assert len(CachedDataset(folder)) == 1
+    with pytest.raises(InputError):
+        CachedDataset(tmp_path / "empty")
+
+
+# ----------------------------------------------------------------------------- data module
+def test_datamodule_batches_and_splits():
+    dm = HDRVideoDataModule(exposures=[-2.0, 0.0, 2.0], crop_size=32, train_samples=4,
+                            val_samples=2, test_samples=2, batch_size=2, num_workers=0)
+    assert dm.frames_per_sample == 5 and dm.num_exposures == 3
+    dm.setup("fit")
+    batch = next(iter(dm.train_dataloader()))
+    assert batch["ldr"].shape == (2, 5, 3, 32, 32) and batch["ev"].shape == (2, 5)
+    assert batch["oracle_ldr"].shape == (2, 2, 3, 32, 32) and batch["has_flow"].shape == (2,)
+    assert dm.train_set.augment and dm.train_set.ev_jitter == 0.5
+    assert not dm.val_set.augment and dm.val_set.ev_jitter == 0.0
+    val = next(iter(dm.val_dataloader()))
+    again = next(iter(dm.val_dataloader()))
+    assert torch.equal(val["ldr"], again["ldr"])  # fixed validation set
+    dm.setup("test")
+    assert not dm.test_set.augment
+    assert HDRVideoDataModule(crop_size=32).frames_per_sample == 3
+    loader = HDRVideoDataModule(crop_size=32, train_samples=2, num_workers=1)
+    loader.setup("fit")
+    assert loader.train_dataloader().persistent_workers
+
+
+def test_datamodule_seeds_never_overlap():
+    """Every (base seed, split) owns a disjoint block of sample seeds."""
+    blocks = {}
+    for seed in range(4):
+        dm = HDRVideoDataModule(crop_size=32, seed=seed, train_samples=SEED_STRIDE)
+        dm.setup()
+        for split, ds in (("train", dm.train_set), ("val", dm.val_set), ("test", dm.test_set)):
+            blocks[(seed, split)] = (ds.sample_seed(0), ds.sample_seed(len(ds) - 1))
+    spans = sorted(blocks.values())
+    assert all(a[1] < b[0] for a, b in pairwise(spans))
+    assert len({split_seed for split_seed in (HDRVideoDataModule(seed=s).split_seed(p)
+                for s in range(4) for p in ("train", "val", "test"))}) == 12
+
+
+def test_datamodule_with_hdr_root(tmp_path):
+    _write_hdr_sequences(tmp_path, count=1, frames=3, size=(48, 48))
+    dm = HDRVideoDataModule(crop_size=32, train_samples=4, batch_size=4, num_workers=0,
+                            hdr_root=str(tmp_path))
+    dm.setup("fit")
+    batch = next(iter(dm.train_dataloader()))
+    assert batch["has_flow"].sum() == 2  # half synthetic (flow), half re-exposed HDR video
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    ({"exposures": [-2.0]}, "two distinct"),
+    ({"exposures": [-2.0, -2.0]}, "two distinct"),
+    ({"exposures": [-2.0, float("nan")]}, "finite"),
+    ({"crop_size": 16}, "crop_size"),
+    ({"train_samples": 0}, "train_samples"),
+    ({"val_samples": 0}, "val_samples"),
+    ({"batch_size": 0}, "batch_size"),
+    ({"num_workers": -1}, "num_workers"),
+    ({"seed": -1}, "seed"),
+    ({"motion": "warp"}, "motion"),
+    ({"ev_jitter": -0.1}, "ev_jitter"),
+    ({"hdr_root": "/nonexistent/hdr"}, "hdr_root"),
+])
+def test_datamodule_validation(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        HDRVideoDataModule(**kwargs)
