@@ -1,0 +1,61 @@
+"""``hdrnet predict`` through Lightning with the prediction writer, and the quick modes of both
+benchmark scripts (they must keep running in CI)."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+from conftest import TINY, make_clip
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _run(args, cwd, timeout=400):
+    env = dict(os.environ, PYTHONWARNINGS="ignore::DeprecationWarning")
+    return subprocess.run(args, cwd=cwd, capture_output=True, text=True, env=env, timeout=timeout)
+
+
+def test_hdrnet_predict_writes_every_frame(tmp_path, tiny_weights):
+    from hdrnet.io import read_exr
+
+    clip = tmp_path / "clip"
+    make_clip(clip, frames=5)
+    out = tmp_path / "out"
+    exe = os.path.join(os.path.dirname(sys.executable), "hdrnet")
+    net_args = []
+    for key, value in TINY.items():
+        v = json.dumps(list(value)) if isinstance(value, tuple) else str(value)
+        net_args += [f"--model.net.init_args.{key}", v]
+    res = _run([exe, "predict", "-c", str(ROOT / "configs" / "predict.yaml"),
+                "--model.weights", str(tiny_weights), *net_args,
+                "--data.input", str(clip), "--data.output", str(out),
+                "--data.exposures", "[-2.0, 1.0]", "--trainer.accelerator", "cpu"], tmp_path)
+    assert res.returncode == 0, res.stderr[-3000:]
+    exrs = sorted(out.glob("*.exr"))
+    assert [p.stem for p in exrs] == [f"frame_{i:03d}" for i in range(5)]
+    img, attrs = read_exr(exrs[2])
+    assert img.shape == (48, 64, 3) and np.isfinite(img).all()
+    assert int(attrs["frame_index"]) == 2
+
+
+def test_speed_benchmark_quick(tmp_path):
+    res = _run([sys.executable, str(ROOT / "benchmarks" / "speed.py"), "--quick", "--output",
+                str(tmp_path / "speed.md")], tmp_path)
+    assert res.returncode == 0, res.stderr[-3000:]
+    table = (tmp_path / "speed.md").read_text()
+    assert "| quick (128x96) | 2 |" in table and "| quick (128x96) | 3 |" in table
+    rows = json.loads((tmp_path / "speed.json").read_text())
+    assert all(r["median_s"] > 0 and r["gflop_per_frame"] > 0 for r in rows)
+
+
+def test_quality_benchmark_quick(tmp_path):
+    res = _run([sys.executable, str(ROOT / "benchmarks" / "quality.py"), "--quick",
+                "--motions", "fast", "--output", str(tmp_path / "q.md")], tmp_path)
+    assert res.returncode == 0, res.stderr[-3000:]
+    table = (tmp_path / "q.md").read_text()
+    for label in ("hdrnet (shipped model)", "OpenCV DIS", "oracle", "no alignment"):
+        assert label in table
+    assert (tmp_path / "q.png").stat().st_size > 0
