@@ -1,0 +1,137 @@
+"""Camera and exposure model: response round trips, exposure matching identities, noise
+statistics, quantisation, weights and the μ-law tone map."""
+
+import math
+
+import pytest
+import torch
+
+from hdrnet import camera as cam
+
+RESPONSES = ["linear", "srgb", "gamma", "gamma:2.6", "sigmoid", "sigmoid:0.7,0.5"]
+
+
+@pytest.fixture(autouse=True)
+def _one_thread():
+    torch.set_num_threads(1)
+
+
+@pytest.mark.parametrize("spec", RESPONSES)
+def test_response_round_trip_and_monotone(spec):
+    r = cam.get_response(spec)
+    x = torch.linspace(0.001, 1.0, 1001, dtype=torch.float64)
+    y = r.forward(x)
+    assert torch.allclose(r.inverse(y), x, atol=2e-5)
+    assert (y.diff() >= 0).all()
+    assert abs(float(r.forward(torch.tensor(1.0))) - 1.0) < 1e-4
+    assert float(r.forward(torch.tensor(0.0))) < 1e-2
+
+
+def test_tabulated_response_from_file(tmp_path):
+    path = tmp_path / "crf.txt"
+    xs = torch.linspace(0, 1, 64)
+    path.write_text("# x y\n" + "\n".join(f"{a:.6f} {a ** 0.45:.6f}" for a in xs.tolist()))
+    r = cam.get_response(str(path))
+    x = torch.rand(1000, dtype=torch.float64)
+    assert torch.allclose(r.inverse(r.forward(x)), x, atol=1e-6)
+    one_col = tmp_path / "one.csv"
+    one_col.write_text("\n".join(f"{v:.6f}" for v in (xs ** 0.5).tolist()))
+    assert torch.allclose(cam.get_response(str(one_col)).forward(torch.tensor([0.25])),
+                          torch.tensor([0.5]), atol=0.02)
+
+
+def test_bad_responses_are_clear(tmp_path):
+    with pytest.raises(ValueError, match="unknown response"):
+        cam.get_response("banana")
+    bad = tmp_path / "bad.txt"
+    bad.write_text("0 0\n0.5 0.9\n0.4 1.0\n")
+    with pytest.raises(ValueError, match="bad.txt"):
+        cam.get_response(str(bad))
+    nan = tmp_path / "nan.txt"
+    nan.write_text("0 0\n0.5 nan\n1 1\n")
+    with pytest.raises(ValueError, match="nan.txt"):
+        cam.get_response(str(nan))
+
+
+def test_ev_and_exposure_time():
+    ev = cam.ev_from_exposure_time([1 / 400, 1 / 50, 1 / 400])
+    assert torch.allclose(ev, torch.tensor([-1.5, 1.5, -1.5]), atol=1e-5)
+    assert torch.allclose(cam.ev_from_exposure_time([0.01, 0.04], reference=0.01),
+                          torch.tensor([0.0, 2.0]))
+    assert math.isclose(float(cam.exposure_time_from_ev(2.0, 0.01)), 0.04)
+    with pytest.raises(ValueError):
+        cam.ev_from_exposure_time([0.01, -1.0])
+
+
+def test_expose_then_hdr_is_identity_where_unclipped():
+    g = torch.Generator().manual_seed(0)
+    hdr = torch.rand(2, 3, 16, 16, generator=g) * 0.2
+    ev = torch.tensor([0.0, 2.0])
+    for spec in RESPONSES:
+        ldr = cam.expose(hdr, ev, spec, noise=None, bits=None)
+        back = cam.ldr_to_hdr(ldr, ev, spec)
+        assert torch.allclose(back, hdr, atol=1e-4), spec
+
+
+def test_match_exposure_identities():
+    g = torch.Generator().manual_seed(1)
+    ldr = torch.rand(1, 3, 8, 8, generator=g)
+    # matching to the same EV changes nothing
+    assert torch.allclose(cam.match_exposure(ldr, 1.0, 1.0, "srgb"), ldr, atol=1e-5)
+    # darker then back brighter returns the original where nothing clipped
+    hdr = torch.rand(1, 3, 8, 8, generator=g) * 0.1
+    bright = cam.expose(hdr, 2.0, "gamma", bits=None)
+    dark = cam.expose(hdr, 0.0, "gamma", bits=None)
+    assert torch.allclose(cam.match_exposure(dark, 0.0, 2.0, "gamma"), bright, atol=1e-4)
+    assert torch.allclose(cam.match_exposure(bright, 2.0, 0.0, "gamma"), dark, atol=1e-4)
+    # brightening clips at 1
+    assert cam.match_exposure(torch.full((1, 3, 2, 2), 0.9), 0.0, 3.0, "srgb").max() <= 1.0
+
+
+def test_noise_statistics():
+    noise = cam.NoiseModel(shot=4e-3, read=1e-2)
+    x = torch.full((200_000,), 0.25, dtype=torch.float64)
+    g = torch.Generator().manual_seed(2)
+    y = noise.sample(x, g)
+    expected = math.sqrt(4e-3 * 0.25 + 1e-2**2)
+    assert abs(float(y.mean()) - 0.25) < 3 * expected / math.sqrt(x.numel()) * 3
+    assert abs(float(y.std()) / expected - 1.0) < 0.02
+    # deterministic for a seed
+    assert torch.equal(noise.sample(x[:10], torch.Generator().manual_seed(3)),
+                       noise.sample(x[:10], torch.Generator().manual_seed(3)))
+
+
+@pytest.mark.parametrize("bits", [8, 10, 12, 16])
+def test_quantisation_levels_and_gradient(bits):
+    y = torch.rand(1000, requires_grad=True)
+    q = cam.quantize(y, bits)
+    levels = 2**bits - 1
+    assert torch.allclose(q * levels, torch.round(q * levels), atol=1e-3)
+    q.sum().backward()
+    assert torch.equal(y.grad, torch.ones_like(y))  # straight-through
+    with pytest.raises(ValueError):
+        cam.quantize(y, 9)
+
+
+def test_weights_and_merge():
+    y = torch.tensor([0.0, 0.02, 0.5, 0.99, 1.0]).view(1, 5, 1).expand(3, 5, 1)[None]
+    hat = cam.hat_weight(y)[0, 0, :, 0]
+    assert hat[0] == 0 and hat[2] == 1 and hat[4] == 0
+    we = cam.well_exposedness(y)[0, 0, :, 0]
+    assert we.argmax() == 2
+    # merging two noiseless exposures of the same scene recovers it
+    hdr = torch.rand(1, 3, 8, 8) * 0.5 + 0.01
+    evs = torch.tensor([[-1.0, 1.0]])
+    ldrs = torch.stack([cam.expose(hdr, e, "srgb", bits=None) for e in (-1.0, 1.0)], 1)
+    assert torch.allclose(cam.merge_exposures(ldrs, evs, "srgb"), hdr, rtol=1e-3, atol=1e-4)
+
+
+def test_mu_law_and_normalisation():
+    h = torch.linspace(0, 1, 11)
+    t = cam.mu_law(h)
+    assert float(t[0]) == 0 and abs(float(t[-1]) - 1) < 1e-6
+    assert torch.allclose(cam.mu_law_inverse(t), h, atol=1e-5)
+    # saturation point of EV_min = -2 is 4
+    assert float(cam.saturation_point(-2.0)) == 4.0
+    hdr = torch.tensor([2.0, 8.0]).view(1, 1, 1, 2).expand(1, 3, 1, 2)
+    assert torch.allclose(cam.normalize_hdr(hdr, -2.0)[0, 0, 0], torch.tensor([0.5, 1.0]))
