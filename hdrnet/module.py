@@ -14,7 +14,7 @@ from hdrnet.losses import HDRLoss
 from hdrnet.metrics import epe, hdr_metrics
 from hdrnet.models.network import HDRNet
 
-__all__ = ["HDRVideoModule", "CHECKPOINT_KEY"]
+__all__ = ["HDRVideoModule", "CHECKPOINT_KEY", "transfer_matching"]
 
 #: where hdrnet keeps the network's plain-type configuration inside a Lightning checkpoint
 CHECKPOINT_KEY = "hdrnet"
@@ -22,6 +22,18 @@ CHECKPOINT_KEY = "hdrnet"
 
 def _default_optimizer(params: Any) -> torch.optim.Optimizer:
     return torch.optim.AdamW(params, lr=3e-4, weight_decay=1e-4)
+
+
+def transfer_matching(net: HDRNet, source: str) -> list[str]:
+    """Copy the parameters of ``source`` whose names and shapes match into ``net``; returns the
+    names copied."""
+    from hdrnet.inference import load_model
+
+    other = load_model(source, num_exposures=net.num_exposures).state_dict()
+    own = net.state_dict()
+    copied = [k for k, v in other.items() if k in own and own[k].shape == v.shape]
+    net.load_state_dict({**own, **{k: other[k] for k in copied}})
+    return copied
 
 
 class HDRVideoModule(L.LightningModule):
@@ -35,12 +47,16 @@ class HDRVideoModule(L.LightningModule):
         weights: start from these weights: a file of :func:`hdrnet.inference.save_weights`,
             a checkpoint, or "default" for the shipped model (its configuration must match
             ``net``'s).
+        transfer_weights: initialise every parameter whose name and shape match from this
+            weights file or checkpoint, leave the rest as built (e.g. a 3-exposure model from
+            the 2-exposure one: the flow CNN and refinement head carry over, the merge head,
+            whose inputs depend on the exposure count, starts from its prior).
     """
 
     def __init__(self, net: HDRNet, loss: HDRLoss | None = None,
                  optimizer: OptimizerCallable = _default_optimizer,
                  scheduler: LRSchedulerCallable | None = None,
-                 weights: str | None = None) -> None:
+                 weights: str | None = None, transfer_weights: str | None = None) -> None:
         super().__init__()
         if weights is not None:
             from hdrnet.inference import load_model
@@ -51,6 +67,8 @@ class HDRVideoModule(L.LightningModule):
                 raise ValueError(f"{weights}: the weights are for a network configured as "
                                  f"{loaded.config}, the config asks for {net.config}")
             net.load_state_dict(loaded.state_dict())
+        if transfer_weights is not None:
+            self.transferred = transfer_matching(net, transfer_weights)
         self.net = net
         self.loss = loss if loss is not None else HDRLoss()
         self.optimizer_factory = optimizer

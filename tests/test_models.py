@@ -181,3 +181,17 @@ def test_tiny_overfit():
         opt.step()
         losses.append(loss.item())
     assert losses[-1] < 0.7 * losses[0], losses
+
+
+def test_transfer_matching_carries_flow_and_refinement_over(tmp_path):
+    from hdrnet.inference import save_weights
+    from hdrnet.module import transfer_matching
+
+    src = tiny_net(2)
+    path = save_weights(src, tmp_path / "two.pt")
+    dst = HDRNet(num_exposures=3, **TINY)
+    copied = transfer_matching(dst, str(path))
+    assert any(k.startswith("flow_net.") for k in copied)
+    assert any(k.startswith("refine.") for k in copied)
+    assert torch.equal(dst.flow_net.context[0].weight, src.flow_net.context[0].weight)
+    assert dst.merge.net.enc0[0].weight.shape != src.merge.net.enc0[0].weight.shape
