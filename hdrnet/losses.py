@@ -16,6 +16,9 @@ Terms (weights are constructor arguments, set in the config; a weight of 0 skips
 
 from __future__ import annotations
 
+import contextlib
+from typing import Iterator
+
 import torch
 from kornia.filters import spatial_gradient
 from torch import Tensor, nn
@@ -28,6 +31,19 @@ __all__ = ["HDRLoss"]
 
 #: Charbonnier ε (robust L1), as in PWC-Net / UnFlow photometric losses
 CHARBONNIER_EPS = 1e-3
+
+
+@contextlib.contextmanager
+def _frozen(module: nn.Module) -> Iterator[None]:
+    """Parameters of ``module`` leave the autograd graph built inside (inputs stay in it)."""
+    flags = [(p, p.requires_grad) for p in module.parameters()]
+    for p, _ in flags:
+        p.requires_grad_(False)
+    try:
+        yield
+    finally:
+        for p, flag in flags:
+            p.requires_grad_(flag)
 
 
 def _charbonnier(x: Tensor) -> Tensor:
@@ -108,10 +124,13 @@ class HDRLoss(nn.Module):
         ldr_ref = batch["ldr"][:, c].repeat(k, 1, 1, 1)
         code_l = out["missing"].transpose(0, 1).flatten(0, 1)
         lin_l = CANONICAL.inverse(code_l)
+        # the flow CNN only measures here: its weights stay out of this term's graph, so the
+        # term moves L towards the reference and cannot teach the CNN to report no motion
         saved = net.flow_scale
         net.flow_scale = saved * self.ec_motion_scale
         try:
-            f_rl, f_lr, _ = net.pair_flows(lin_ref, ev_ref, ldr_ref, lin_l, ev_l, code_l)
+            with _frozen(net.flow_net):
+                f_rl, f_lr, _ = net.pair_flows(lin_ref, ev_ref, ldr_ref, lin_l, ev_l, code_l)
         finally:
             net.flow_scale = saved
         beta = (1.0 - occlusion_mask(f_rl, f_lr)).detach()

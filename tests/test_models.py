@@ -59,7 +59,7 @@ def test_integer_flow_shifts():
 
 def test_resize_flow_scales_vectors():
     flow = torch.ones(1, 2, 9, 9)
-    up = resize_flow(flow, (17, 17))
+    up = resize_flow(flow, (18, 18))
     assert torch.allclose(up, torch.full_like(up, 2.0))
 
 
@@ -195,3 +195,31 @@ def test_transfer_matching_carries_flow_and_refinement_over(tmp_path):
     assert any(k.startswith("refine.") for k in copied)
     assert torch.equal(dst.flow_net.context[0].weight, src.flow_net.context[0].weight)
     assert dst.merge.net.enc0[0].weight.shape != src.merge.net.enc0[0].weight.shape
+
+
+def test_ec_motion_moves_l_not_the_flow_cnn():
+    """The E_c motion term measures motion with the flow CNN; it must not train the CNN to
+    report none (its gradient reaches the refinement head only)."""
+    torch.manual_seed(0)
+    net = HDRNet(**TINY).train()
+    # small but input-dependent flows (consistent, so not all occluded); random heads
+    for head in (net.flow_net.predict16, net.flow_net.combine8.predict,
+                 net.flow_net.combine4.predict, net.flow_net.combine2.predict):
+        torch.nn.init.normal_(head.weight, std=1e-2)
+    for p in [*net.refine.parameters(), *net.merge.parameters()]:
+        torch.nn.init.normal_(p, std=0.05)
+    batch = _batch()
+    out = net(batch["ldr"], batch["ev"], batch["lin"])
+    loss = HDRLoss(hdr=0, missing=0, ec_grad=0, ec_motion=1.0, et=0, flow=0)
+    loss(out, batch, net)["loss"].backward()
+    refine_grad = sum(p.grad.abs().sum() for p in net.refine.parameters() if p.grad is not None)
+    assert refine_grad > 0
+    # with the main forward's flows detached, nothing reaches the flow CNN at all
+    net.zero_grad()
+    with torch.no_grad():
+        flows = net(batch["ldr"], batch["ev"], batch["lin"])
+    out = net.reconstruct(batch["ldr"], batch["ev"], batch["lin"], flows["flow_ref_to"],
+                          flows["flow_to_ref"])
+    loss(out, batch, net)["loss"].backward()
+    assert all(p.grad is None or p.grad.abs().sum() == 0 for p in net.flow_net.parameters())
+    assert sum(p.grad.abs().sum() for p in net.refine.parameters() if p.grad is not None) > 0

@@ -19,8 +19,8 @@ __all__ = ["HeadUNet", "RefineHead", "MergeHead"]
 REFINE_RESIDUAL = 0.05
 #: bound of the merge residual, as a log-gain on HDR (exp(±0.25) = -22 % .. +28 %)
 MERGE_RESIDUAL = 0.25
-#: floor of prior weights, keeps log finite
-PRIOR_EPS = 1e-4
+#: floor of prior weights, keeps log finite (below the merge's dark tie-break, 1e-3)
+PRIOR_EPS = 1e-6
 
 
 class HeadUNet(nn.Module):

@@ -28,8 +28,9 @@ __all__ = ["HDRNet", "CANONICAL", "group_offsets"]
 #: the fixed curve of the heads' canonical codes
 CANONICAL = GammaResponse(2.2)
 #: merge prior: a tiny weight for the darker candidates, so that where every candidate is
-#: saturated the darkest one (which clips highest) wins
+#: saturated the darkest one (which clips highest) wins; it falls by 2^-4 per stop brighter
 DARK_TIE_BREAK = 1e-3
+DARK_TIE_SHARPNESS = 4.0
 #: smallest frame side the graph accepts
 MIN_SIZE = 32
 
@@ -53,8 +54,9 @@ class HDRNet(nn.Module):
         head_scale, head_channels: refinement and merge heads' resolution (1/head_scale) and
             U-Net widths.
         occlusion_fixing: fill occluded warps from the other neighbour (switchable at run time).
-        refinement: use the learned refinement and merge heads; False uses their priors alone
-            (visibility-weighted warps, a hat-weighted merge), for ablations (switchable).
+        refinement: use the learned refinement head; False reconstructs the missing exposure
+            with its prior alone (visibility-weighted warps), for ablations (switchable; the
+            merge head has its own run-time switch, ``learned_merge``).
 
     Shape:
         forward(ldr (B, N, 3, H, W) codes, ev (B, N), lin (B, N, 3, H, W) linear) -> dict with
@@ -96,6 +98,8 @@ class HDRNet(nn.Module):
         self.exposure_matched = exposure_matched
         self.occlusion_fixing = occlusion_fixing
         self.refinement = refinement
+        #: run-time switch: False merges with the prior alone (classical hat-weighted merge)
+        self.learned_merge = True
         self.flow_net = MultiExposureFlowNet(tuple(feature_channels), tuple(fusion_channels),
                                              max_displacement)
         self.refine = RefineHead(head_scale, tuple(head_channels))
@@ -274,7 +278,8 @@ class HDRNet(nn.Module):
         hdrs = CANONICAL.inverse(codes) * torch.exp2(-evs).view(*evs.shape, 1, 1, 1)
         vis = torch.cat([torch.ones_like(occ_a[:, :1]), torch.ones_like(occ_a),
                          1.0 - occ_a, 1.0 - occ_b], 1)  # [B, M, 1, H, W]
-        darkness = torch.exp2(-(evs - evs.amin(1, keepdim=True))).view(*evs.shape, 1, 1)
+        darkness = torch.exp2(-DARK_TIE_SHARPNESS * (evs - evs.amin(1, keepdim=True)))
+        darkness = darkness.view(*evs.shape, 1, 1)
         prior = hat_weight(codes).squeeze(2) * vis.squeeze(2) + DARK_TIE_BREAK * darkness
         gaps = (ev_k - ev_ref.unsqueeze(1)) / 4.0  # [B, k]
         feats = torch.cat([
@@ -283,4 +288,4 @@ class HDRNet(nn.Module):
             torch.cat([occ_a, occ_b], 1).flatten(1, 2),
             gaps.view(*gaps.shape, 1, 1).expand(-1, -1, *ref_code.shape[-2:]),
         ], 1)
-        return self.merge(hdrs, prior, feats, learned=self.refinement)
+        return self.merge(hdrs, prior, feats, learned=self.learned_merge)

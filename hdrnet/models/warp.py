@@ -54,6 +54,9 @@ def backward_warp(image: Tensor, flow: Tensor, padding_mode: str = "border") -> 
 def resize_flow(flow: Tensor, size: tuple[int, int]) -> Tensor:
     """Resize a flow field to ``size`` = (H, W), scaling its vectors to the new pixel units.
 
+    The grids are related as a pyramid is (pixel edges aligned, ``align_corners=False``), so a
+    vector scales by exactly W/w and H/h: a 1-px motion at 1/2 resolution is 2 px at full.
+
     Args:
         flow: (B, 2, h, w) in pixels of the (h, w) grid.
 
@@ -63,8 +66,6 @@ def resize_flow(flow: Tensor, size: tuple[int, int]) -> Tensor:
     h, w = flow.shape[-2:]
     if (h, w) == tuple(size):
         return flow
-    out = F.interpolate(flow, size=size, mode="bilinear", align_corners=True)
-    # align_corners=True maps pixel centres 0..w-1 onto 0..W-1
-    sx = (size[1] - 1) / max(w - 1, 1)
-    sy = (size[0] - 1) / max(h - 1, 1)
-    return out * torch.tensor([sx, sy], dtype=out.dtype, device=out.device).view(1, 2, 1, 1)
+    out = F.interpolate(flow, size=size, mode="bilinear", align_corners=False)
+    scale = torch.tensor([size[1] / w, size[0] / h], dtype=out.dtype, device=out.device)
+    return out * scale.view(1, 2, 1, 1)
