@@ -39,6 +39,7 @@ def dis_flow(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """OpenCV DIS flow a->b of two (H, W) uint8 images, (2, H, W) float32."""
     import cv2
 
+    cv2.setNumThreads(torch.get_num_threads())
     dis = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_MEDIUM)
     flow = dis.calc(a, b, None)  # [H, W, 2]
     return np.ascontiguousarray(flow.transpose(2, 0, 1))
@@ -93,7 +94,7 @@ def run_method(net: HDRNet, sample: dict, method: str) -> tuple[torch.Tensor, to
             out = net(ldr, ev, lin)
         finally:
             net.occlusion_fixing = True
-    elif method == "no_refinement":
+    elif method == "no_refinement":  # the refinement head's prior alone; merge head as trained
         net.refinement = False
         try:
             out = net(ldr, ev, lin)

@@ -8,7 +8,9 @@ For each case a fresh subprocess streams a synthetic clip through :class:`Recons
 per-frame cost is the streaming one: one new pair of flows per frame) and reports the median
 seconds per frame over at least 5 frames after warm-up, the peak resident memory of that process,
 the FLOPs of one frame (torch.utils.flop_counter) and the achieved GFLOP/s against a float32
-matrix-multiply peak measured in the same process. Writes a Markdown table.
+matrix-multiply peak measured in the same process. Writes a Markdown table. Peak RSS includes the
+synthetic clip held in memory for the run (8+ frames of float32), so it overstates what a
+streamed clip from disk needs.
 """
 
 from __future__ import annotations
@@ -74,10 +76,11 @@ def _one(size: str, k: int, device: str, precision: str, threads: int, frames: i
         now = time.perf_counter()
         times.append(now - t)
         t = now
-    warm = k  # the first frames compute the extra flows of a full window
-    steady = times[warm:]
+    # steady state: frames whose window is fully inside the clip and that compute their new
+    # pairs (the first k-1 frames compute extra flows, the last k-1 reuse cached ones)
+    steady = times[k - 1: frames - (k - 1)]
 
-    # FLOPs of one steady-state frame: one new pair of flows + one reconstruct
+    # FLOPs of one steady-state frame: k-1 new pairs of flows (distances 1..k-1) + reconstruct
     net = rec.net
     ldr = torch.rand(1, 2 * k - 1, 3, h, w, device=device)
     ev = torch.tensor([[cycle[i % k] for i in range(2 * k - 1)]], device=device)
@@ -85,7 +88,9 @@ def _one(size: str, k: int, device: str, precision: str, threads: int, frames: i
     scale = rec.scale or auto_scale(net, h, w)
     with torch.inference_mode(), scaled(net, *scale), FlopCounterMode(display=False) as fc:
         c = k - 1
-        net.pair_flows(lin[:, c], ev[:, c], ldr[:, c], lin[:, c + 1], ev[:, c + 1], ldr[:, c + 1])
+        for d in range(1, k):
+            net.pair_flows(lin[:, c], ev[:, c], ldr[:, c], lin[:, c + d], ev[:, c + d],
+                           ldr[:, c + d])
         flows = torch.zeros(1, 2 * k - 1, 2, h, w, device=device)
         net.reconstruct(ldr, ev, lin, flows, flows)
     flops = fc.get_total_flops()
@@ -141,10 +146,11 @@ def main(argv: list[str] | None = None) -> int:
 
     sizes = ["quick"] if args.quick else args.sizes.split(",")
     ks = [int(k) for k in args.exposures.split(",")]
-    frames = max(args.frames, 3 + 5) if not args.quick else 6
+    # at least 5 steady-state frames for every exposure count (see _one)
     results = []
     for size in sizes:
         for k in ks:
+            frames = max(args.frames, 5 + 2 * (k - 1))
             cmd = [sys.executable, __file__, "--one", size, str(k), "--threads", str(args.threads),
                    "--frames", str(frames), "--device", args.device,
                    "--precision", args.precision]

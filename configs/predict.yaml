@@ -17,6 +17,7 @@ model:
       flow_scale: 1
       exposure_matched: true
       head_scale: 2
+return_predictions: false
 data:
   input: null
   output: null

@@ -20,7 +20,7 @@ _SUBCOMMANDS = {
 
 
 def _lightning_cli(args: list[str], from_argv: bool) -> int:
-    from lightning.pytorch.cli import LightningCLI
+    from lightning.pytorch.cli import LightningCLI, SaveConfigCallback
 
     from hdrnet.module import HDRVideoModule
 
@@ -35,17 +35,27 @@ def _lightning_cli(args: list[str], from_argv: bool) -> int:
                 parser.link_arguments("data.exposures", "model.net.init_args.num_exposures",
                                       compute_fn=lambda e: len(set(e)))
 
-    HDRNetCLI(
-        HDRVideoModule,
-        DataModule,
-        args=None if from_argv else args,
-        save_config_kwargs={"overwrite": True},
-        trainer_defaults={
-            "logger": {"class_path": "lightning.pytorch.loggers.CSVLogger",
-                       "init_args": {"save_dir": "runs"}},
-        },
-        auto_configure_optimizers=False,
-    )
+    from hdrnet.inference import CheckpointError
+    from hdrnet.io import InputError
+
+    predicting = bool(args) and args[0] == "predict"
+    try:
+        HDRNetCLI(
+            HDRVideoModule,
+            DataModule,
+            args=None if from_argv else args,
+            # predict has no log folder: no config.yaml dropped into the user's working folder
+            save_config_callback=None if predicting else SaveConfigCallback,
+            save_config_kwargs={"overwrite": True},
+            trainer_defaults={
+                "logger": {"class_path": "lightning.pytorch.loggers.CSVLogger",
+                           "init_args": {"save_dir": "runs"}},
+            },
+            auto_configure_optimizers=False,
+        )
+    except (InputError, CheckpointError) as exc:
+        print(f"hdrnet {args[0] if args else ''}: error: {exc}", file=sys.stderr)
+        return 2
     return 0
 
 

@@ -31,6 +31,8 @@ __all__ = [
     "Reconstructor",
     "window_indices",
     "auto_scale",
+    "scaled",
+    "keep_large_allocations",
     "CheckpointError",
 ]
 
@@ -142,6 +144,35 @@ def auto_scale(net: HDRNet, height: int, width: int) -> tuple[int, int]:
     return mult(net.flow_scale, FLOW_MAX_SIDE), mult(net.refine.scale, HEAD_MAX_SIDE)
 
 
+_ALLOCATOR_TUNED = False
+
+
+def keep_large_allocations() -> None:
+    """Ask glibc's malloc to serve large blocks from its heap and keep freed memory.
+
+    By default every full-resolution temporary (25 MB at 1080p) is a fresh mmap that the kernel
+    zero-fills page by page, then unmaps on free; the network's elementwise full-resolution work
+    spends most of its time in those page faults. Measured on this project's 2-core machine: one
+    1080p reconstruct step 2.4-2.8 s -> 1.5 s on one thread (benchmarks/speed.py compares).
+    Called once, when a CPU :class:`Reconstructor` is made (never at import); a no-op where
+    glibc is absent or HDRNET_KEEP_MALLOC=0.
+    """
+    global _ALLOCATOR_TUNED
+    import ctypes
+    import os
+
+    if _ALLOCATOR_TUNED or os.environ.get("HDRNET_KEEP_MALLOC", "1") == "0":
+        return
+    _ALLOCATOR_TUNED = True
+    try:
+        libc = ctypes.CDLL("libc.so.6")
+    except OSError:
+        return
+    m_trim_threshold, m_mmap_threshold = -1, -3  # glibc's mallopt parameter numbers
+    libc.mallopt(m_mmap_threshold, 1 << 30)
+    libc.mallopt(m_trim_threshold, 1 << 30)
+
+
 @contextlib.contextmanager
 def scaled(net: HDRNet, flow_mult: int, head_mult: int) -> Iterator[None]:
     """Temporarily run the flow CNN and the heads at coarser resolution."""
@@ -178,6 +209,9 @@ class Reconstructor:
                  device: str | torch.device = "cpu", precision: str = "fp32",
                  threads: int | None = None, scale: int | tuple[int, int] | None = None) -> None:
         self.device = torch.device(device)
+        if self.device.type == "cuda" and not torch.cuda.is_available():
+            raise ValueError(f"device {device!r} asked for, but this torch build has no usable "
+                             f"CUDA device (torch {torch.__version__})")
         if precision not in ("fp32", "fp16", "bf16"):
             raise ValueError(f"precision must be fp32, fp16 or bf16, got {precision!r}")
         if precision != "fp32" and self.device.type != "cuda":
@@ -185,9 +219,12 @@ class Reconstructor:
         self.precision = precision
         if threads is not None:
             torch.set_num_threads(int(threads))
+        if self.device.type == "cpu":
+            keep_large_allocations()
         net = model if isinstance(model, HDRNet) else load_model(model, num_exposures)
         self.net = net.to(self.device).eval()
-        # the heads' convolutions run 2x faster in channels-last on oneDNN (benchmarks/speed.py)
+        # the heads' convolutions run 2.3x faster in channels-last on oneDNN (92 -> 41 ms for
+        # one head at 480x272 on 2 threads); the flow CNN's, at lower resolution, do not
         self.net.refine.to(memory_format=torch.channels_last)
         self.net.merge.to(memory_format=torch.channels_last)
         self.scale = (scale, scale) if isinstance(scale, int) else scale
@@ -285,6 +322,11 @@ class Reconstructor:
 
     def _load(self, frame: np.ndarray | Tensor, ev: float, response: Response) -> _Frame:
         t = torch.as_tensor(np.asarray(frame) if not torch.is_tensor(frame) else frame)
+        if not t.is_floating_point():  # integer codes: scale by the type's range
+            top = {torch.uint8: 255.0, torch.int16: 32767.0, torch.int32: 2.0**31 - 1}
+            if t.dtype not in top and str(t.dtype) != "torch.uint16":
+                raise ValueError(f"frames of dtype {t.dtype} are not supported")
+            t = t.to(torch.float32) / top.get(t.dtype, 65535.0)
         t = t.to(torch.float32)
         if t.ndim != 3:
             raise ValueError(f"a frame must be (H, W, 3) or (3, H, W), got {tuple(t.shape)}")

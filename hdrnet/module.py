@@ -123,8 +123,13 @@ class HDRVideoModule(L.LightningModule):
         self._step(batch, "test")
 
     def predict_step(self, batch: dict, batch_idx: int) -> dict:
-        out = self.net(batch["ldr"], batch["ev"], batch["lin"])
-        return {"hdr": out["hdr"], **{k: v for k, v in batch.items() if k not in ("ldr", "lin")}}
+        """HDR of each window, at the same automatic flow/head resolution as ``reconstruct``."""
+        from hdrnet.inference import auto_scale, scaled
+
+        h, w = batch["ldr"].shape[-2:]
+        with scaled(self.net, *auto_scale(self.net, h, w)):
+            out = self.net(batch["ldr"], batch["ev"], batch["lin"])
+        return {"hdr": out["hdr"]}
 
     # ------------------------------------------------------------------ optimisation
     def configure_optimizers(self) -> Any:

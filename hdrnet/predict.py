@@ -51,7 +51,7 @@ class ClipWindows(Dataset):
                            for i in idx]).float()
         return {"ldr": ldr, "lin": self.response.inverse(ldr),
                 "ev": torch.tensor([self.seq.exposures[i] for i in idx], dtype=torch.float32),
-                "index": n, "target": str(self.targets[n]), "name": self.seq.names[n]}
+                "index": n, "target": str(self.targets[n]), "source": str(self.seq.paths[n])}
 
 
 class ClipPredictDataModule(L.LightningDataModule):
@@ -83,6 +83,9 @@ class ClipPredictDataModule(L.LightningDataModule):
         self.dataset = ClipWindows(self.input, self.output, self.exposures, self.exposure_offset,
                                    self.response, overwrite=self.overwrite)
         self.exposures = sorted(set(self.dataset.seq.exposures))
+        # every rank must list the frames to do before any rank writes one
+        if self.trainer is not None:
+            self.trainer.strategy.barrier("hdrnet-predict-setup")
 
     def predict_dataloader(self) -> DataLoader:
         assert self.dataset is not None
@@ -107,5 +110,5 @@ class HDRPredictionWriter(BasePredictionWriter):
                       compression=self.compression,
                       attributes={"ev": float(batch["ev"][b, batch["ev"].shape[1] // 2]),
                                   "frame_index": int(batch["index"][b]),
-                                  "source_file": str(batch["name"][b]),
+                                  "source_file": str(batch["source"][b]),
                                   "hdr_units": "linear EV-0"})
