@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import sys
 
-__all__ = ["main", "HDRNetCLI"]
+__all__ = ["main"]
 
 _SUBCOMMANDS = {
     "synth": "hdrnet.data.synth_cli",

@@ -124,7 +124,10 @@ def test_ev_jitter_keeps_gaps():
 # ----------------------------------------------------------------------------- augmentation
 def _warp_error(frames: torch.Tensor, flows: torch.Tensor, occ: torch.Tensor, c: int, i: int):
     valid = erode(occ[i] < 0.5, 2)[0]
-    t = lambda x: mu_law(normalize_hdr(x, -2.0))
+
+    def t(x: torch.Tensor) -> torch.Tensor:
+        return mu_law(normalize_hdr(x, -2.0))
+
     return (t(warp(frames[i], flows[i])) - t(frames[c])).abs()[:, valid]
 
 

@@ -11,8 +11,14 @@ import pytest
 import torch
 from conftest import make_clip, tiny_net
 
-from hdrnet.inference import (CheckpointError, Reconstructor, auto_scale, load_model,
-                              save_weights, window_indices)
+from hdrnet.inference import (
+    CheckpointError,
+    Reconstructor,
+    auto_scale,
+    load_model,
+    save_weights,
+    window_indices,
+)
 from hdrnet.io import read_exr
 from hdrnet.reconstruct_cli import main as reconstruct
 
@@ -167,6 +173,7 @@ def test_reconstruct_cli_interrupted_then_resumed(tmp_path, clip_dir, tiny_weigh
 
 def test_reconstruct_cli_video_and_sidecar(tmp_path, tiny_weights):
     import imageio_ffmpeg
+
     from hdrnet.io import read_ldr
 
     clip = tmp_path / "clip"

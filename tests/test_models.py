@@ -4,12 +4,11 @@ overfit."""
 import pytest
 import torch
 import torch.nn.functional as F
+from conftest import TINY, tiny_net
 
 from hdrnet.losses import HDRLoss
 from hdrnet.models import HDRNet, backward_warp, correlation, occlusion_mask, resize_flow
 from hdrnet.models.occlusion import fb_inconsistency, fill_occlusions, out_of_frame
-
-from conftest import TINY, tiny_net
 
 
 def _window(k: int, b: int = 2, h: int = 45, w: int = 70, seed: int = 0):

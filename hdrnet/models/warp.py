@@ -10,8 +10,8 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 from kornia.core.check import KORNIA_CHECK_SHAPE
-from kornia.geometry.transform import remap
 from kornia.geometry import create_meshgrid
+from kornia.geometry.transform import remap
 from torch import Tensor
 
 __all__ = ["backward_warp", "resize_flow", "sample_coords"]
