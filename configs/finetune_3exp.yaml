@@ -3,8 +3,8 @@
 #   hdrnet fit -c configs/finetune_3exp.yaml
 seed_everything: 0
 trainer:
-  max_steps: 500
-  val_check_interval: 250
+  max_steps: 300
+  val_check_interval: 150
   check_val_every_n_epoch: null
   log_every_n_steps: 20
   gradient_clip_val: 1.0
@@ -52,7 +52,7 @@ model:
   scheduler:
     class_path: torch.optim.lr_scheduler.CosineAnnealingLR
     init_args:
-      T_max: 500
+      T_max: 300
       eta_min: 0.00001
 data:
   exposures: [-2.0, 0.0, 2.0]

@@ -2,7 +2,7 @@
 #   hdrnet fit -c configs/train_3exp.yaml
 seed_everything: 0
 trainer:
-  max_steps: 4500
+  max_steps: 3000
   val_check_interval: 500
   check_val_every_n_epoch: null
   log_every_n_steps: 20
@@ -50,7 +50,7 @@ model:
   scheduler:
     class_path: torch.optim.lr_scheduler.CosineAnnealingLR
     init_args:
-      T_max: 4500
+      T_max: 3000
       eta_min: 0.00001
 data:
   exposures: [-2.0, 0.0, 2.0]

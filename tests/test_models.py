@@ -202,7 +202,7 @@ def test_ec_motion_moves_l_not_the_flow_cnn():
     torch.manual_seed(0)
     net = HDRNet(**TINY).train()
     # small but input-dependent flows (consistent, so not all occluded); random heads
-    for head in (net.flow_net.predict16, net.flow_net.combine8.predict,
+    for head in (net.flow_net.predict16, net.flow_net.predict8,
                  net.flow_net.combine4.predict, net.flow_net.combine2.predict):
         torch.nn.init.normal_(head.weight, std=1e-2)
     for p in [*net.refine.parameters(), *net.merge.parameters()]:

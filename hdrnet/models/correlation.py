@@ -48,3 +48,27 @@ class Correlation(nn.Module):
 
     def forward(self, f1: Tensor, f2: Tensor) -> Tensor:
         return correlation(f1, f2, self.max_displacement)
+
+
+def displacements(max_displacement: int, device: torch.device | None = None,
+                  dtype: torch.dtype = torch.float32) -> Tensor:
+    """The (2d+1)^2 displacements of :func:`correlation` in its channel order, ((2d+1)^2, 2) as
+    (dx, dy) in pixels."""
+    r = torch.arange(-max_displacement, max_displacement + 1, device=device, dtype=dtype)
+    dy, dx = torch.meshgrid(r, r, indexing="ij")
+    return torch.stack([dx.flatten(), dy.flatten()], 1)
+
+
+def soft_argmax(cost: Tensor, max_displacement: int, sharpness: Tensor | float) -> Tensor:
+    """Expected displacement under softmax(sharpness * cost) over the displacements.
+
+    Args:
+        cost: (B, (2d+1)^2, H, W) from :func:`correlation`.
+        sharpness: inverse temperature (scalar tensor or float).
+
+    Returns:
+        (B, 2, H, W) flow in pixels of the cost's grid.
+    """
+    p = torch.softmax(cost * sharpness, dim=1)  # [B, K, H, W]
+    disp = displacements(max_displacement, cost.device, cost.dtype)  # [K, 2]
+    return torch.einsum("bkhw,kc->bchw", p, disp)
