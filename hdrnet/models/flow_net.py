@@ -7,7 +7,8 @@ the reference's features and the neighbour's features warped by the flow so far 
 coarse-to-fine warping), and every level starts from the soft-argmax of its cost volume, so the
 layers only learn corrections. Without this the expanding layers see the neighbour only through
 the coarse flow and cannot correct it: on a fixed batch, flow-loss-only, 60 Adam steps moved the
-end-point error from 5.7 to 5.4 px (tests record what this design reaches).
+end-point error from 5.7 to 5.4 px, this design from 5.7 to 3.4 px
+(benchmarks/flow_overfit.py).
 """
 
 from __future__ import annotations
