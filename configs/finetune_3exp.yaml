@@ -3,8 +3,8 @@
 #   hdrnet fit -c configs/finetune_3exp.yaml
 seed_everything: 0
 trainer:
-  max_steps: 300
-  val_check_interval: 150
+  max_steps: 200
+  val_check_interval: 100
   check_val_every_n_epoch: null
   log_every_n_steps: 20
   gradient_clip_val: 1.0
@@ -21,7 +21,7 @@ trainer:
         dirpath: checkpoints/finetune_3exp
         filename: "step{step:06d}"
         auto_insert_metric_name: false
-        every_n_train_steps: 250
+        every_n_train_steps: 100
         save_last: true
         save_top_k: -1
     - class_path: lightning.pytorch.callbacks.LearningRateMonitor
@@ -52,7 +52,7 @@ model:
   scheduler:
     class_path: torch.optim.lr_scheduler.CosineAnnealingLR
     init_args:
-      T_max: 300
+      T_max: 200
       eta_min: 0.00001
 data:
   exposures: [-2.0, 0.0, 2.0]
