@@ -208,7 +208,7 @@ LABELS = {
     "hdrnet": "hdrnet (shipped model)",
     "cnn_only": "hdrnet, CNN-only flow input (no exposure matching)",
     "no_occlusion_fixing": "hdrnet without occlusion fixing",
-    "no_refinement": "hdrnet without refinement (head priors only)",
+    "no_refinement": "hdrnet without refinement (its prior: visibility-weighted warps)",
     "no_alignment": "same merge, no alignment (zero flow)",
     "dis": "OpenCV DIS flow (exposure-matched) + same merge",
     "oracle": "oracle: true missing exposure, same merge",
@@ -217,9 +217,9 @@ LABELS = {
 
 def to_markdown(results: list[dict], args: argparse.Namespace) -> str:
     lines = [f"Held-out synthetic clips: {results[0]['samples']} windows per row at "
-             f"{args.size}x{args.size}, seeds from {BENCH_SEED} (training uses seeds < 10^6 "
-             f"of another range). `python benchmarks/quality.py"
-             f"{' --quick' if args.quick else ''}`.", "",
+             f"{args.size}x{args.size}, random cameras, dataset seeds {BENCH_SEED}+ (a sample's "
+             f"seed is dataset seed x 1,000,003 + index; training uses dataset seed 0, validation "
+             f"1, test 2). `python benchmarks/quality.py{' --quick' if args.quick else ''}`.", "",
              "| exposures | motion | method | PSNR-T | PSNR-L | SSIM-T | s/window (CPU) |",
              "|---|---|---|---|---|---|---|"]
     for r in results:
