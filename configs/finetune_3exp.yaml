@@ -3,7 +3,7 @@
 #   hdrnet fit -c configs/finetune_3exp.yaml
 seed_everything: 0
 trainer:
-  max_steps: 200
+  max_steps: 100
   val_check_interval: 100
   check_val_every_n_epoch: null
   log_every_n_steps: 20
@@ -21,7 +21,7 @@ trainer:
         dirpath: checkpoints/finetune_3exp
         filename: "step{step:06d}"
         auto_insert_metric_name: false
-        every_n_train_steps: 100
+        every_n_train_steps: 50
         save_last: true
         save_top_k: -1
     - class_path: lightning.pytorch.callbacks.LearningRateMonitor
@@ -52,14 +52,14 @@ model:
   scheduler:
     class_path: torch.optim.lr_scheduler.CosineAnnealingLR
     init_args:
-      T_max: 200
+      T_max: 100
       eta_min: 0.00001
 data:
   exposures: [-2.0, 0.0, 2.0]
   crop_size: 128
   batch_size: 8
   train_samples: 200000
-  val_samples: 64
+  val_samples: 32
   test_samples: 64
   num_workers: 1
   seed: 0
