@@ -148,7 +148,7 @@ def evaluate(args: argparse.Namespace) -> list[dict]:
 
     torch.set_num_threads(args.threads)
     nets = {}
-    for k in (2, 3):
+    for k in (int(v) for v in args.exposures.split(",")):
         try:
             nets[k] = load_model(args.weights.format(k=k) if args.weights else None, k)
         except ValueError as exc:
@@ -238,6 +238,7 @@ def main(argv: list[str] | None = None) -> int:
                    help="weights path template with {k} (default: the shipped models)")
     p.add_argument("--cnn-only-weights", default=None,
                    help="a model trained with exposure_matched: false, for the ablation")
+    p.add_argument("--exposures", default="2,3", help="exposure counts to score")
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--quick", action="store_true", help="2 windows of 64x64 per row (CI)")
     p.add_argument("--output", default="bench_out/quality.md")

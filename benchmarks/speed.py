@@ -172,19 +172,19 @@ def main(argv: list[str] | None = None) -> int:
     where = (f"{args.device}, {args.threads} threads, {_cpu_name()}" if args.device == "cpu"
              else args.device)
     lines = [
-        f"Machine: {where}; torch {__import__('torch').__version__}; weights: "
-        f"{results[0]['weights']}.",
+        f"Machine: {where}; torch {__import__('torch').__version__}.",
         "",
         "| size | exposures | s/frame (median) | min | peak RSS (GB) | GFLOP/frame | "
-        "achieved GFLOP/s | matmul peak GFLOP/s | flow, heads run at |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "achieved GFLOP/s | matmul peak GFLOP/s | flow, heads run at | weights |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in results:
         lines.append(
             f"| {r['size']} ({r['width']}x{r['height']}) | {r['exposures']} | "
             f"{r['median_s']:.3f} | {r['min_s']:.3f} | {r['peak_rss_gb']:.2f} | "
             f"{r['gflop_per_frame']:.1f} | {r['achieved_gflops']:.1f} | "
-            f"{r['matmul_peak_gflops']:.0f} | 1/{r['flow_res']}, 1/{r['head_res']} |")
+            f"{r['matmul_peak_gflops']:.0f} | 1/{r['flow_res']}, 1/{r['head_res']} | "
+            f"{r['weights']} |")
     out = Path(args.output)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text("\n".join(lines) + "\n")
