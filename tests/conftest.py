@@ -46,6 +46,16 @@ def make_clip(folder: Path, frames: int = 6, size=(48, 64), cycle=(-2.0, 1.0), s
     return evs
 
 
+@pytest.fixture(scope="module")
+def one_thread():
+    """Run on one intra-op thread: these tensors are small, and on a shared machine extra
+    threads spin and wait on each other (a 2-core box ran these tests 5x slower with two)."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
 @pytest.fixture
 def tiny_weights(tmp_path) -> Path:
     from hdrnet.inference import save_weights

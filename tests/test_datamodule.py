@@ -35,14 +35,7 @@ def well_exposed_ratio(lin: torch.Tensor, ev: float, hdr: torch.Tensor) -> torch
     return ((lin[ok] / 2.0**ev) / hdr[ok].clamp_min(1e-8)).median()
 
 
-@pytest.fixture(autouse=True, scope="module")
-def one_thread():
-    """Run on one intra-op thread: these tensors are small, and on a shared machine extra
-    threads spin and wait on each other (a 2-core box ran these tests 5x slower with two)."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 # ----------------------------------------------------------------------------- patterns

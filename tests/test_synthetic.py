@@ -70,14 +70,7 @@ def tone(x: torch.Tensor) -> torch.Tensor:
     return mu_law(normalize_hdr(x, -2.0))
 
 
-@pytest.fixture(autouse=True, scope="module")
-def one_thread():
-    """Run on one intra-op thread: these tensors are small, and on a shared machine extra
-    threads spin and wait on each other (a 2-core box ran these tests 5x slower with two)."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 @pytest.fixture(scope="module")
