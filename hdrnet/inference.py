@@ -152,8 +152,9 @@ def keep_large_allocations() -> None:
 
     By default every full-resolution temporary (25 MB at 1080p) is a fresh mmap that the kernel
     zero-fills page by page, then unmaps on free; the network's elementwise full-resolution work
-    spends most of its time in those page faults. Measured on this project's 2-core machine: one
-    1080p reconstruct step 2.4-2.8 s -> 1.5 s on one thread (benchmarks/speed.py compares).
+    spends most of its time in those page faults. ``HDRNET_KEEP_MALLOC=0 python
+    benchmarks/speed.py --sizes 1080p --exposures 2`` against the default: 1.70 -> 1.25 s per
+    frame on this project's 2-core machine.
     Called once, when a CPU :class:`Reconstructor` is made (never at import); a no-op where
     glibc is absent or HDRNET_KEEP_MALLOC=0.
     """
@@ -223,8 +224,8 @@ class Reconstructor:
             keep_large_allocations()
         net = model if isinstance(model, HDRNet) else load_model(model, num_exposures)
         self.net = net.to(self.device).eval()
-        # the heads' convolutions run 2.3x faster in channels-last on oneDNN (92 -> 41 ms for
-        # one head at 480x272 on 2 threads); the flow CNN's, at lower resolution, do not
+        # the heads' convolutions run faster in channels-last on oneDNN (about 2x for one head
+        # at 480x272 in a one-off check); the flow CNN's, at lower resolution, do not
         self.net.refine.to(memory_format=torch.channels_last)
         self.net.merge.to(memory_format=torch.channels_last)
         self.scale = (scale, scale) if isinstance(scale, int) else scale
