@@ -27,6 +27,7 @@ import numpy as np
 import torch
 
 from hdrnet.camera import mu_law, normalize_hdr
+from hdrnet.data.synth_cli import flow_to_rgb
 from hdrnet.inference import load_model
 from hdrnet.metrics import hdr_metrics
 from hdrnet.models.network import CANONICAL, HDRNet
@@ -111,20 +112,6 @@ def run_method(net: HDRNet, sample: dict, method: str) -> tuple[torch.Tensor, to
     return out["hdr"][0], out["flow_ref_to"][0, c - 1]
 
 
-def flow_to_rgb(flow: torch.Tensor, max_mag: float | None = None) -> np.ndarray:
-    """Colour-code a (2, H, W) flow: hue = direction, saturation = magnitude."""
-    import colorsys
-
-    u, v = flow[0].numpy(), flow[1].numpy()
-    mag = np.sqrt(u**2 + v**2)
-    top = max_mag or max(float(np.percentile(mag, 99)), 1e-6)
-    ang = (np.arctan2(-v, -u) / np.pi + 1) / 2
-    sat = np.clip(mag / top, 0, 1)
-    hsv_to_rgb = np.vectorize(colorsys.hsv_to_rgb)
-    r, g, b = hsv_to_rgb(ang, sat, np.ones_like(ang))
-    return np.stack([r, g, b], -1).astype(np.float32)
-
-
 def _tm(hdr: torch.Tensor, ev_min: float) -> np.ndarray:
     return mu_law(normalize_hdr(hdr, ev_min)).permute(1, 2, 0).numpy()
 
@@ -181,15 +168,14 @@ def evaluate(args: argparse.Namespace) -> list[dict]:
                     for name, v in met.items():
                         scores[m].setdefault(name, []).append(float(v))
                 if s == 0 and len(grid_rows) < 4:
-                    c = sample["ldr"].shape[0] // 2
                     hdr, flow = outs["hdrnet"]
                     err = (torch.from_numpy(_tm(hdr, ev_min) - _tm(sample["hdr"], ev_min))
                            .abs().mean(-1, keepdim=True) * 5).clamp(0, 1).expand(-1, -1, 3).numpy()
                     grid_rows.append(
                         [sample["ldr"][i].permute(1, 2, 0).numpy() for i in range(len(sample["ldr"]))]
                         + [_tm(hdr, ev_min), _tm(sample["hdr"], ev_min), err,
-                           flow_to_rgb(flow), _tm(outs["dis"][0], ev_min)])
-                    _ = c
+                           flow_to_rgb(flow).permute(1, 2, 0).numpy(),
+                           _tm(outs["dis"][0], ev_min)])
             for m in methods:
                 row = {"exposures": k, "motion": motion, "method": m, "samples": len(ds),
                        "s_per_sample": seconds[m] / len(ds)}
