@@ -321,6 +321,74 @@ def test_tiff_layouts(tmp_path: Path, rng: np.random.Generator) -> None:
         read_ldr(tmp_path / "pages.tif")
 
 
+def _exact(codes: np.ndarray, bits: int) -> np.ndarray:
+    """The decoded value of integer codes by definition: v / (2**b - 1) in float32."""
+    return codes.astype(np.float32) / np.float32(2**bits - 1)
+
+
+def _bitwise_cases(folder: Path, rng: np.random.Generator) -> dict[str, tuple[np.ndarray, int]]:
+    """Frames of known synthetic codes, written by hdrnet and by other encoders, at 8 and 16
+    bits: name -> (the (H, W, 3) codes they hold, bits). JPEG's codes are Pillow's decoding of
+    the written bytes (the decoder hdrnet has always used)."""
+    import cv2
+
+    c8 = rng.integers(0, 256, (H, W, 3), dtype=np.uint8)
+    c16 = rng.integers(0, 65536, (H, W, 3), dtype=np.uint16)
+    cases: dict[str, tuple[np.ndarray, int]] = {}
+    for bits, codes in ((8, c8), (16, c16)):
+        for ext in (".png", ".tif"):
+            write_ldr(folder / f"w{bits}{ext}", _exact(codes, bits), bits)
+            cases[f"w{bits}{ext}"] = (codes, bits)
+        cv2.imwrite(str(folder / f"cv{bits}.png"), codes[..., ::-1])  # OpenCV: BGR order
+        cv2.imwrite(str(folder / f"lzw{bits}.tif"), codes[..., ::-1])  # OpenCV writes LZW
+        tifffile.imwrite(folder / f"raw{bits}.tif", codes, photometric="rgb")
+        cases.update({f"cv{bits}.png": (codes, bits), f"lzw{bits}.tif": (codes, bits),
+                      f"raw{bits}.tif": (codes, bits)})
+    PIL_Image.fromarray(c8).save(folder / "pil8.png")
+    cases["pil8.png"] = (c8, 8)
+    for name, sub in (("q444.jpg", 0), ("q420.jpg", 2)):
+        PIL_Image.fromarray(c8).save(folder / name, quality=90, subsampling=sub)
+        cases[name] = (np.asarray(PIL_Image.open(folder / name).convert("RGB")), 8)
+    write_ldr(folder / "w8.jpg", _exact(c8, 8))
+    cases["w8.jpg"] = (np.asarray(PIL_Image.open(folder / "w8.jpg").convert("RGB")), 8)
+    return cases
+
+
+def test_decoded_values_bitwise(tmp_path: Path, rng: np.random.Generator) -> None:
+    """Every codec decodes to exactly v / (2**b - 1) of the codes the file holds."""
+    for name, (codes, bits) in _bitwise_cases(tmp_path, rng).items():
+        image, got = read_ldr(tmp_path / name)
+        assert got == bits, name
+        assert image.dtype == np.float32 and image.flags.c_contiguous, name
+        assert image.tobytes() == _exact(codes, bits).tobytes(), name
+        assert probe_ldr(tmp_path / name) == (H, W, 3, bits), name
+
+
+def test_codec_registry() -> None:
+    from hdrnet.io import codecs
+
+    assert codecs.IMAGE_EXTENSIONS == (".png", ".tif", ".tiff", ".jpg", ".jpeg")
+    assert [c.name for c in codecs.CODECS] == ["PNG", "TIFF", "JPEG"]
+    assert codecs.codec_for("a/B.TIFF").name == "TIFF"
+    assert codecs.codec_for("x.JPEG").write_bits == (8,)
+    assert codecs.is_frame_file_name("f.Png") and not codecs.is_frame_file_name("f.bmp")
+    with pytest.raises(InputError, match=r"^f\.bmp: unsupported image type '\.bmp'; use \.png, "
+                                         r"\.tif, \.tiff, \.jpg, \.jpeg$"):
+        codecs.codec_for("f.bmp")
+    for codec in codecs.CODECS:  # each signature is the one its writer produces
+        assert all(isinstance(m, bytes) and len(m) >= 3 for m in codec.magic), codec.name
+
+
+def test_written_files_start_with_their_codec_magic(tmp_path: Path, rng: np.random.Generator
+                                                    ) -> None:
+    from hdrnet.io import codecs
+
+    for ext, bits in ((".png", 8), (".png", 16), (".tif", 8), (".tif", 16), (".jpg", 8)):
+        path = write_ldr(tmp_path / f"f{bits}{ext}", _codes(rng, bits), bits)
+        head = path.read_bytes()[:8]
+        assert any(head.startswith(m) for m in codecs.codec_for(path).magic), path.name
+
+
 def test_corrupt_frames_refused(tmp_path: Path, rng: np.random.Generator) -> None:
     for name, bits in [("c8.png", 8), ("c16.png", 16), ("c.tif", 16), ("c.jpg", 8)]:
         path = write_ldr(tmp_path / name, _codes(rng, bits, 64, 64), bits)

@@ -1,7 +1,7 @@
 """LDR sequences: folders of frames in natural order, video files, and their exposures.
 
-Single frames are decoded by :mod:`hdrnet.io.codecs`, videos by :mod:`hdrnet.io.video`; both
-are re-exported here.
+Single frames are decoded by the codec registry of :mod:`hdrnet.io.codecs` (whose public names
+are re-exported here), videos by :mod:`hdrnet.io.video`.
 """
 
 from __future__ import annotations
@@ -16,6 +16,14 @@ from typing import TYPE_CHECKING, Any
 import natsort
 import numpy as np
 
+from hdrnet.io.codecs import (
+    IMAGE_EXTENSIONS,
+    FrameInfo,
+    is_frame_file_name,
+    probe_ldr,
+    read_ldr,
+    write_ldr,
+)
 from hdrnet.io.errors import InputError
 from hdrnet.io.exposures import (
     check_ev,
@@ -24,25 +32,10 @@ from hdrnet.io.exposures import (
     parse_exposure_cycle,
     read_sidecar,
 )
+from hdrnet.io.video import VIDEO_EXTENSIONS, VideoFrames
 
 if TYPE_CHECKING:
     from typing_extensions import Self
-from hdrnet.io.codecs import (  # noqa: F401 - re-exported
-    _HIGH_BIT_DEPTH,
-    IMAGE_EXTENSIONS,
-    MAX_FRAME_PIXELS,
-    VIDEO_EXTENSIONS,
-    FrameInfo,
-    _check_file,
-    _codes_to_float,
-    _describe,
-    _kind,
-    _to_hwc,
-    probe_ldr,
-    read_ldr,
-    write_ldr,
-)
-from hdrnet.io.video import _ffmpeg_problem, _VideoFrames  # noqa: F401
 
 __all__ = [
     "IMAGE_EXTENSIONS",
@@ -54,6 +47,7 @@ __all__ = [
     "read_ldr",
     "write_ldr",
 ]
+
 
 def list_frames(folder: str | os.PathLike[str]) -> list[Path]:
     """The frame files of a folder in natural sort order (``frame2`` before ``frame10``).
@@ -84,7 +78,7 @@ def list_frames(folder: str | os.PathLike[str]) -> list[Path]:
         raise InputError(folder, f"cannot list the folder ({exc.strerror or exc})") from None
     frames = [
         p for p in entries
-        if p.suffix.lower() in IMAGE_EXTENSIONS and not p.name.startswith(".") and not p.is_dir()
+        if is_frame_file_name(p) and not p.name.startswith(".") and not p.is_dir()
     ]
     for p in frames:  # dropping one would shift every later frame's exposure: refuse instead
         _check_regular(p)
@@ -223,12 +217,12 @@ class LDRSequence:
         if not self.path.exists():
             raise InputError(self.path, "no such file or folder")
         ext = self.path.suffix.lower()
-        self._source: _FolderFrames | _VideoFrames
+        self._source: _FolderFrames | VideoFrames
         if self.path.is_dir():
             self._source = _FolderFrames(self.path)
         elif ext in VIDEO_EXTENSIONS:
-            self._source = _VideoFrames(self.path)
-        elif ext in IMAGE_EXTENSIONS:
+            self._source = VideoFrames(self.path)
+        elif is_frame_file_name(self.path):
             raise InputError(self.path, "is a single image; give the folder that holds the frames")
         else:
             raise InputError(self.path, "is neither a folder of frames nor a video "
@@ -287,7 +281,7 @@ class LDRSequence:
     @property
     def is_video(self) -> bool:
         """Whether the sequence is a video file (else a folder of frames)."""
-        return isinstance(self._source, _VideoFrames)
+        return isinstance(self._source, VideoFrames)
 
     @property
     def paths(self) -> list[Path]:
@@ -411,8 +405,8 @@ class LDRSequence:
         state = self.__dict__.copy()
         state["_cache"] = OrderedDict()
         source = state["_source"]
-        if isinstance(source, _VideoFrames):
-            clone = object.__new__(_VideoFrames)
+        if isinstance(source, VideoFrames):
+            clone = object.__new__(VideoFrames)
             clone.__dict__.update(source.__dict__, _gen=None, _next=0, _pid=0)
             state["_source"] = clone
         return state

@@ -7,19 +7,21 @@ import os
 import re
 from collections.abc import Callable, Generator, Iterator
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import imageio_ffmpeg
 import numpy as np
 
+from hdrnet.io.codec_base import codes_to_float
 from hdrnet.io.errors import InputError
 
-if TYPE_CHECKING:
-    pass
-from hdrnet.io.codecs import _HIGH_BIT_DEPTH, _codes_to_float
+#: Video file extensions (matched case-insensitively).
+VIDEO_EXTENSIONS = (".mp4", ".mov", ".mkv", ".avi")
+# ffmpeg pixel formats with more than 8 bits per sample, e.g. yuv420p10le, gray16be, rgb48le
+_HIGH_BIT_DEPTH = re.compile(r"(?:p|p0|gray|rgb|bgr|rgba|bgra)(9|1[0-6]|48|64)(?:le|be)")
 
 
-class _VideoFrames:
+class VideoFrames:
     """Frames of a video, decoded by ffmpeg in order; seeking back restarts the decoder."""
 
     def __init__(self, path: Path) -> None:
@@ -76,7 +78,7 @@ class _VideoFrames:
     def _decode(self, data: bytes) -> np.ndarray:
         h, w = self.size
         codes = np.frombuffer(data, dtype=np.uint8 if self.bits == 8 else "<u2")
-        return _codes_to_float(codes.reshape(h, w, 3), self.bits)
+        return codes_to_float(codes.reshape(h, w, 3), self.bits)
 
     def _next_bytes(self, gen: Iterator[Any], index: int) -> bytes:
         try:

@@ -1,0 +1,98 @@
+"""PNG frames: 8 (or fewer) and 16 bits; grey, grey+alpha, RGB, RGBA, palette.
+
+The header is read and checked (size, depth, colour type, the closing IEND chunk) before any
+decoder runs. 8-bit PNG is decoded by Pillow; 16-bit PNG by OpenCV, because Pillow reduces
+16-bit colour PNG to 8 bits.
+"""
+
+from __future__ import annotations
+
+import struct
+import warnings
+from pathlib import Path
+
+import imageio.v3 as iio
+import numpy as np
+
+from hdrnet.io.codec_base import (
+    Codec,
+    FrameInfo,
+    cv2_decode_16bit,
+    describe,
+    to_rgb,
+)
+from hdrnet.io.errors import InputError
+from hdrnet.io.native import png_has_end
+
+SIGNATURE = b"\x89PNG\r\n\x1a\n"
+#: PNG colour type -> channels: grey, RGB, palette (decoded to RGB), grey+alpha, RGBA
+CHANNELS = {0: 1, 2: 3, 3: 3, 4: 2, 6: 4}
+
+
+def png_header(path: Path) -> tuple[int, int, int, int]:
+    """(height, width, bit depth, colour type) from a PNG's IHDR chunk; the file must also end
+    with its IEND chunk (a cut-short file is an interrupted copy: refused, not warned)."""
+    try:
+        with open(path, "rb") as f:
+            head = f.read(33)
+    except OSError as exc:
+        raise InputError(path, f"cannot read ({exc.strerror or exc})") from None
+    if head[:8] != SIGNATURE:
+        raise InputError(path, "is not a PNG file")
+    if len(head) < 33 or head[12:16] != b"IHDR":
+        raise InputError(path, "PNG header is corrupt or truncated")
+    width, height = struct.unpack(">II", head[16:24])
+    depth, colour = head[24], head[25]
+    if colour not in CHANNELS or depth not in (1, 2, 4, 8, 16) or not (width and height):
+        raise InputError(path, "PNG header is corrupt")
+    try:
+        complete = png_has_end(path)
+    except OSError as exc:
+        raise InputError(path, f"cannot read ({exc.strerror or exc})") from None
+    if not complete:
+        raise InputError(path, "PNG is corrupt or truncated: its end (the IEND chunk) is "
+                               "missing")
+    return height, width, depth, colour
+
+
+def probe(path: Path) -> FrameInfo:
+    """The frame's size, channels and bit depth (8 for depths below 8) from its header."""
+    height, width, depth, colour = png_header(path)
+    return FrameInfo(height, width, CHANNELS[colour], 16 if depth == 16 else 8)
+
+
+def decode(path: Path) -> tuple[np.ndarray, int]:
+    """(codes (H, W, 3), bits) of a PNG whose header was checked."""
+    _, _, depth, colour = png_header(path)
+    if depth == 16:
+        codes, libpng = cv2_decode_16bit(path, "PNG")
+        if codes is None:
+            why = f" ({libpng})" if libpng else ""
+            raise InputError(path, f"cannot decode the PNG; the file is corrupt or truncated{why}")
+        return to_rgb(codes, path, grey_alpha=False), 16  # OpenCV gives grey+alpha as RGBA
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # Pillow's; the size limit is checked from the header
+            codes = iio.imread(path, plugin="pillow")
+    except Exception as exc:  # noqa: BLE001 - any decoder failure is a bad file
+        raise InputError(
+            path, f"cannot decode the PNG; the file is corrupt or truncated ({describe(exc)})"
+        ) from None
+    return to_rgb(codes, path, grey_alpha=colour == 4), 8
+
+
+def write(tmp: Path, codes: np.ndarray, bits: int, quality: int) -> None:
+    """Write codes as PNG: Pillow at 8 bits, OpenCV at 16 (``quality`` unused)."""
+    if bits == 16:
+        import cv2
+
+        ok, buf = cv2.imencode(".png", np.ascontiguousarray(codes[..., ::-1]))
+        if not ok:
+            raise RuntimeError("OpenCV could not encode the PNG")
+        tmp.write_bytes(buf.tobytes())
+    else:
+        iio.imwrite(tmp, codes, plugin="pillow", extension=".png")
+
+
+CODEC = Codec(name="PNG", extensions=(".png",), magic=(SIGNATURE,), write_bits=(8, 16),
+              probe=probe, decode=decode, write=write)
