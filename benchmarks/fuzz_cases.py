@@ -18,7 +18,6 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from hdrnet.camera import get_response
 from hdrnet.inference import Reconstructor, load_model, save_weights
 from hdrnet.io import (
     parse_exposure_cycle,
@@ -29,6 +28,7 @@ from hdrnet.io import (
     write_ldr,
 )
 from hdrnet.models import HDRNet
+from hdrnet.photometry import get_response
 
 #: the contract's EV bound (hdrnet.io.exposures.MAX_ABS_EV), restated so that this script
 #: also runs against checkouts older than it

@@ -35,11 +35,11 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from hdrnet.camera import mu_law, normalize_hdr
 from hdrnet.data.synth_cli import flow_to_rgb
 from hdrnet.inference import auto_scale, load_model, scaled
 from hdrnet.metrics import hdr_metrics, psnr_l_brightest
 from hdrnet.models.network import CANONICAL, HDRNet
+from hdrnet.photometry import tonemapped
 
 #: first seed of the benchmark's clips; training and validation use seeds far below it
 BENCH_SEED = 900_000
@@ -139,7 +139,7 @@ def parse_size(text: str) -> tuple[int, int]:
 
 
 def _tm(hdr: torch.Tensor, ev_min: float) -> np.ndarray:
-    return mu_law(normalize_hdr(hdr, ev_min)).permute(1, 2, 0).numpy()
+    return tonemapped(hdr, ev_min).permute(1, 2, 0).numpy()
 
 
 def make_grid(rows: list[list[np.ndarray]], path: Path) -> None:

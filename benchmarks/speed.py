@@ -81,8 +81,8 @@ def _one(size: str, k: int, device: str, precision: str, threads: int, frames: i
         return expose(big[0], cycle[i % k], "srgb", bits=8).permute(1, 2, 0)
 
     if content == "scene":
-        from hdrnet.camera import expose
         from hdrnet.data.synthetic import SceneConfig, generate_clip
+        from hdrnet.photometry import expose
 
         scene = generate_clip(frames, h // SCENE_DOWNSCALE, w // SCENE_DOWNSCALE, seed=0,
                               config=SceneConfig(motion="slow"))

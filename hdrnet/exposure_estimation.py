@@ -39,8 +39,8 @@ from typing import Iterable, Sequence
 import numpy as np
 import torch
 
-from hdrnet.camera import Response, get_response
 from hdrnet.io.errors import InputError
+from hdrnet.photometry import Response, get_response, linearize
 
 __all__ = [
     "DARKEST_EV",
@@ -161,7 +161,7 @@ def pair_steps(quantiles: np.ndarray, response: Response | str = "srgb", k: int 
     """
     response = get_response(response)
     q = np.asarray(quantiles, dtype=np.float64)
-    logs = np.log2(np.maximum(response.inverse(torch.from_numpy(q)).numpy(), _TINY))
+    logs = np.log2(np.maximum(linearize(torch.from_numpy(q), response).numpy(), _TINY))
     good = _well_exposed(q)
     steps: dict[int, float] = {}
     weak: list[int] = []

@@ -6,7 +6,7 @@ import math
 import pytest
 import torch
 
-from hdrnet import camera as cam
+from hdrnet import photometry as cam
 
 RESPONSES = ["linear", "srgb", "gamma", "gamma:2.6", "sigmoid", "sigmoid:0.7,0.5"]
 
@@ -135,3 +135,24 @@ def test_mu_law_and_normalisation():
     assert float(cam.saturation_point(-2.0)) == 4.0
     hdr = torch.tensor([2.0, 8.0]).view(1, 1, 1, 2).expand(1, 3, 1, 2)
     assert torch.allclose(cam.normalize_hdr(hdr, -2.0)[0, 0, 0], torch.tensor([0.5, 1.0]))
+
+
+def test_tonemapped_is_mu_law_of_normalised_hdr():
+    hdr = torch.rand(2, 3, 4, 5) * 16
+    ev_min = torch.tensor([-2.0, -3.0])
+    assert torch.equal(cam.tonemapped(hdr, ev_min), cam.mu_law(cam.normalize_hdr(hdr, ev_min)))
+
+
+@pytest.mark.parametrize("spec", RESPONSES)
+def test_linearize_is_the_responses_inverse(spec):
+    """The data code linearises through :func:`linearize`: bitwise the response's inverse."""
+    y = torch.rand(2, 3, 4, 4)
+    response = cam.get_response(spec)
+    assert torch.equal(cam.linearize(y, response), response.inverse(y))
+    assert torch.equal(cam.linearize(y, spec), response.inverse(y))
+
+
+def test_camera_shim_reexports_photometry():
+    import hdrnet.camera as shim
+
+    assert shim.__all__ and all(getattr(shim, n) is getattr(cam, n) for n in shim.__all__)

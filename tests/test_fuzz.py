@@ -16,10 +16,10 @@ from conftest import tiny_net
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from hdrnet.camera import get_response
 from hdrnet.inference import CheckpointError, Reconstructor, load_model, save_weights
 from hdrnet.io import InputError, parse_exposure_cycle, read_exr, read_ldr, read_sidecar, write_exr
 from hdrnet.io.exposures import MAX_ABS_EV
+from hdrnet.photometry import get_response
 
 #: examples per property: 8 properties x 30 examples stay well inside 30 s on one core
 EXAMPLES = 30

@@ -8,12 +8,6 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from hdrnet.camera import (
-    GammaResponse,
-    LinearResponse,
-    SigmoidResponse,
-    SRGBResponse,
-)
 from hdrnet.data.bench import benchmark_generator
 from hdrnet.data.synthetic import (
     CameraParams,
@@ -22,7 +16,13 @@ from hdrnet.data.synthetic import (
     random_camera,
     render_exposures,
 )
-from hdrnet.photometry import tonemapped
+from hdrnet.photometry import (
+    GammaResponse,
+    LinearResponse,
+    SigmoidResponse,
+    SRGBResponse,
+    tonemapped,
+)
 
 # Tolerances of the warp test, in μ-law units T(H / 2^2) (shared/DESIGN.md: the metrics'
 # domain, log-like above ~1/5000 of the saturation point). Warping frame j onto frame i with the

@@ -20,7 +20,6 @@ import lightning as L
 from lightning.pytorch.callbacks import Callback
 from torch import Tensor
 
-from hdrnet.camera import mu_law
 from hdrnet.evaluation import results as res
 from hdrnet.evaluation.protocol import (
     frame_metrics,
@@ -29,6 +28,7 @@ from hdrnet.evaluation.protocol import (
     replace_well_exposed,
 )
 from hdrnet.evaluation.temporal import estimate_flow, temporal_error
+from hdrnet.photometry import mu_law
 
 __all__ = ["EvaluationWriter"]
 

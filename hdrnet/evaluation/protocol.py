@@ -23,9 +23,9 @@ import torch
 from torch import Tensor
 from torchmetrics.functional.image import structural_similarity_index_measure
 
-from hdrnet.camera import hat_weight, ldr_to_hdr, mu_law
 from hdrnet.evaluation.pu21 import PU21_PEAK, pu21_encode
 from hdrnet.metrics import psnr
+from hdrnet.photometry import hat_weight, ldr_to_hdr, mu_law
 
 __all__ = [
     "DISPLAY_PEAK",
@@ -134,12 +134,12 @@ def replace_well_exposed(pred: Tensor, ref_ldr: Tensor, ref_lin: Tensor, ref_ev:
     ``*_replaced`` columns, never for the main figures.
 
     Well exposed: every channel's code inside [0.05, 0.95], i.e. where
-    :func:`hdrnet.camera.hat_weight` (the project's Debevec-style weight) is 1.
+    :func:`hdrnet.photometry.hat_weight` (the project's Debevec-style weight) is 1.
 
     Args:
         pred: prediction in the dataset's units.
         ref_ldr: the reference frame's codes.
-        ref_lin: its linearisation (``response.inverse(ref_ldr)``).
+        ref_lin: its linearisation (``linearize(ref_ldr, response)``).
         ref_ev: its EV.
         hdr_scale: dataset units per EV-0 unit.
 

@@ -21,10 +21,10 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from hdrnet.camera import mu_law
 from hdrnet.evaluation.protocol import gt_divisor
 from hdrnet.models.occlusion import occlusion_mask
 from hdrnet.models.warp import backward_warp
+from hdrnet.photometry import mu_law
 
 __all__ = ["estimate_flow", "temporal_error"]
 

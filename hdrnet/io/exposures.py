@@ -62,8 +62,8 @@ import re
 from collections.abc import Sequence
 from pathlib import Path
 
-from hdrnet.camera import ev_from_exposure_time
 from hdrnet.io.errors import InputError, atomic_path
+from hdrnet.photometry import ev_from_exposure_time
 
 __all__ = [
     "MAX_ABS_EV",

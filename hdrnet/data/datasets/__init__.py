@@ -8,7 +8,7 @@ c = N // 2, the frame whose HDR the network reconstructs:
 key               shape               meaning
 ================  ==================  ==========================================================
 ``ldr``           (N, 3, H, W)        code values in [0, 1]
-``lin``           (N, 3, H, W)        ``camera.response.inverse(ldr)``: linear exposure in [0, 1]
+``lin``           (N, 3, H, W)        ``linearize(ldr, camera.response)``: linear exposure in [0, 1]
 ``ev``            (N,)                each frame's EV; the cycle runs along the frames and frame
                                       c takes every phase of the cycle over the dataset
 ``hdr``           (3, H, W)           ground-truth HDR of frame c, EV-0 units, as the camera

@@ -12,7 +12,7 @@ import torch
 from torch import Tensor
 from torch.utils.data import Dataset
 
-from hdrnet.camera import Response, get_response
+from hdrnet.photometry import Response, get_response, linearize
 
 
 def _is_sequence(folder: Path) -> bool:
@@ -35,7 +35,7 @@ class LDRClipDataset(Dataset):
         root: a sequence folder or a folder of them.
         frames_per_sample: N, odd and >= 3.
         response: the camera response used to linearise (spec for
-            :func:`hdrnet.camera.get_response`, or a Response).
+            :func:`hdrnet.photometry.get_response`, or a Response).
         exposures: None (the sidecar), or a cycle spec such as ``"-2,1"`` for every sequence.
 
     Raises:
@@ -110,7 +110,7 @@ class LDRClipDataset(Dataset):
         evs = torch.tensor(seq.exposures[ref - c : ref - c + n], dtype=torch.float32)
         return {
             "ldr": ldr,
-            "lin": self.response.inverse(ldr),
+            "lin": linearize(ldr, self.response),
             "ev": evs,
             "hdr": hdr,
             "flow_ref_to": torch.zeros(n, 2, h, w),

@@ -12,6 +12,7 @@ from torch.utils.data import Dataset
 
 from hdrnet.data.datasets.cycle import _check_exposures, exposure_cycle, oracle_exposures
 from hdrnet.data.synthetic import CameraParams, render_exposures
+from hdrnet.photometry import linearize
 
 #: Seed spacing between datasets: a prime above any realistic dataset size.
 SEED_STRIDE = 1_000_003
@@ -121,7 +122,7 @@ def make_sample(
     response = camera.response
     return {
         "ldr": ldr.float(),
-        "lin": response.inverse(ldr).float(),
+        "lin": linearize(ldr, response).float(),
         "ev": evs.float(),
         "hdr": camera.radiance(hdr_frames[c]).float(),
         "flow_ref_to": flows[0].float(),
@@ -129,7 +130,7 @@ def make_sample(
         "occ_ref_to": flows[2].float(),
         "has_flow": torch.tensor(has_flow),
         "oracle_ldr": oracle_ldr.float(),
-        "oracle_lin": response.inverse(oracle_ldr).float(),
+        "oracle_lin": linearize(oracle_ldr, response).float(),
         "oracle_ev": oracle_ev.float(),
     }
 

@@ -8,7 +8,7 @@ Sample contract (the keys :class:`hdrnet.module.HDRVideoModule`'s test step read
 key                shape         meaning
 =================  ============  ==========================================================
 ``ldr``            (N, 3, H, W)  code values in [0, 1]
-``lin``            (N, 3, H, W)  ``response.inverse(ldr)``
+``lin``            (N, 3, H, W)  ``linearize(ldr, response)``
 ``ev``             (N,)          each frame's EV (stops)
 ``hdr``            (3, H, W)     ground truth of the reference, EV-0 units (``gt / hdr_scale``)
 ``gt``             (3, H, W)     the same in the dataset's own units, as stored
@@ -38,9 +38,9 @@ import torch
 from torch import Tensor
 from torch.utils.data import Dataset
 
-from hdrnet.camera import Response
 from hdrnet.inference import window_indices
 from hdrnet.models.network import MIN_SIZE
+from hdrnet.photometry import Response, linearize
 
 __all__ = ["EXPOSURE_TYPES", "MODEL_EXPOSURES", "BenchmarkClip", "BenchmarkWindows",
            "exposure_type"]
@@ -179,7 +179,7 @@ class BenchmarkWindows(Dataset):
         gt_t = _chw(gt)
         return {
             "ldr": ldr,
-            "lin": clip.response.inverse(ldr),
+            "lin": linearize(ldr, clip.response),
             "ev": torch.tensor([clip.evs[i] for i in idx], dtype=torch.float32),
             "hdr": gt_t / clip.hdr_scale,
             "gt": gt_t,

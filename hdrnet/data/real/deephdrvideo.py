@@ -32,8 +32,8 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-from hdrnet.camera import GammaResponse
 from hdrnet.data.real.clips import FileClip, read_list, require_file
+from hdrnet.photometry import GammaResponse
 
 __all__ = ["DEEPHDRVIDEO_GAMMA", "deephdrvideo_clips", "read_exposures"]
 

@@ -20,9 +20,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from hdrnet.camera import Response, expose, get_response
 from hdrnet.data.datasets.hdr_folder import HDR_PERCENTILE, _exr_files
 from hdrnet.data.real.clips import BenchmarkClip
+from hdrnet.photometry import Response, expose, get_response
 
 __all__ = ["ReexposedClip", "exr_clips"]
 

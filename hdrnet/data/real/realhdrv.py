@@ -22,8 +22,8 @@ import math
 import re
 from pathlib import Path
 
-from hdrnet.camera import GammaResponse
 from hdrnet.data.real.clips import FileClip
+from hdrnet.photometry import GammaResponse
 
 __all__ = ["REALHDRV_EV_GAP", "REALHDRV_GAMMA", "realhdrv_clips"]
 

@@ -8,7 +8,8 @@ from dataclasses import dataclass, field
 import torch
 from torch import Tensor
 
-from hdrnet.camera import (
+from hdrnet.data.synthetic.rng import _Rng
+from hdrnet.photometry import (
     GammaResponse,
     NoiseModel,
     Response,
@@ -16,7 +17,6 @@ from hdrnet.camera import (
     SRGBResponse,
     expose,
 )
-from hdrnet.data.synthetic.rng import _Rng
 
 #: Gamma range of random gamma responses.
 GAMMA_RANGE = (1.8, 2.6)
@@ -101,7 +101,7 @@ def render_exposures(
     camera: CameraParams,
     generator: torch.Generator | None = None,
 ) -> Tensor:
-    """Render LDR frames of HDR frames at the given exposures (via :func:`hdrnet.camera.expose`).
+    """Render LDR frames of HDR frames at the given exposures (via :func:`hdrnet.photometry.expose`).
 
     Args:
         hdr: scene radiance in EV-0 units; the camera's gain/white balance are applied first.
