@@ -152,7 +152,7 @@ def _clip(folder: Path, frames: int = 4) -> list[float]:
 
 
 def case_cli(rng: random.Random, work: Path, weights: Path):
-    from hdrnet.reconstruct_cli import main as reconstruct
+    from hdrnet.cli.reconstruct import main as reconstruct
 
     clip, out = work / "clip", work / "out"
     shutil.rmtree(clip, ignore_errors=True)
@@ -268,7 +268,7 @@ def run_cli_case(rng: random.Random, work: Path, weights: Path) -> tuple[str, st
 
 def kill_trial(rng: random.Random, work: Path, weights: Path) -> tuple[str, str]:
     """SIGKILL a reconstruct subprocess at a random moment, resume; compare with a clean run."""
-    from hdrnet.reconstruct_cli import main as reconstruct
+    from hdrnet.cli.reconstruct import main as reconstruct
 
     clip, out, ref = work / "kclip", work / "kout", work / "kref"
     for p in (clip, out, ref):

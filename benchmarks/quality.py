@@ -35,11 +35,11 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from hdrnet.data.synth_cli import flow_to_rgb
 from hdrnet.inference import auto_scale, load_model, scaled
 from hdrnet.metrics import hdr_metrics, psnr_l_brightest
 from hdrnet.models.network import CANONICAL, HDRNet
 from hdrnet.photometry import tonemapped
+from hdrnet.viz import flow_to_rgb
 
 #: first seed of the benchmark's clips; training and validation use seeds far below it
 BENCH_SEED = 900_000

@@ -7,6 +7,7 @@ import torch
 from conftest import make_clip
 
 from hdrnet.camera import GammaResponse, NoiseModel, SigmoidResponse, SRGBResponse
+from hdrnet.cli.reconstruct import main as reconstruct
 from hdrnet.data.synthetic import CameraParams, SceneConfig, generate_clip, render_exposures
 from hdrnet.exposure_estimation import (
     DARKEST_EV,
@@ -16,7 +17,6 @@ from hdrnet.exposure_estimation import (
     tone_quantiles,
 )
 from hdrnet.io import InputError, LDRSequence, read_exr, write_ldr
-from hdrnet.reconstruct_cli import main as reconstruct
 
 #: the issue's bar: every gap within 0.1 EV
 GAP_TOLERANCE = 0.1

@@ -10,6 +10,7 @@ import pytest
 import torch
 from test_synthetic import WARP_MEDIAN_TOL, erode, warp
 
+from hdrnet.cli.synth import main as synth_main
 from hdrnet.data.datamodule import HDRVideoDataModule
 from hdrnet.data.datasets import (
     SEED_STRIDE,
@@ -21,7 +22,6 @@ from hdrnet.data.datasets import (
     flip_rotate,
     oracle_exposures,
 )
-from hdrnet.data.synth_cli import main as synth_main
 from hdrnet.data.synthetic import generate_clip
 from hdrnet.photometry import tonemapped
 

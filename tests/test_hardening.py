@@ -17,6 +17,7 @@ import torch
 from conftest import make_clip, tiny_net
 
 from hdrnet.camera import TabulatedResponse, get_response, load_response_table
+from hdrnet.cli.reconstruct import main as reconstruct
 from hdrnet.inference import CheckpointError, Reconstructor, load_model, save_weights
 from hdrnet.io import (
     InputError,
@@ -30,7 +31,6 @@ from hdrnet.io import (
     write_ldr,
 )
 from hdrnet.io.errors import remove_stale_temps
-from hdrnet.reconstruct_cli import main as reconstruct
 
 EVS6 = [-2.0, 1.0] * 3
 
@@ -149,7 +149,7 @@ def _malformed(tmp_path):
 
 
 def test_malformed_checkpoints_one_line_everywhere(tmp_path, clip_dir, capsys):
-    from hdrnet.export_cli import main as export
+    from hdrnet.cli.export import main as export
 
     for path in _malformed(tmp_path):
         with pytest.raises(CheckpointError) as err:
@@ -245,7 +245,7 @@ def test_killed_reconstruct_leaves_nothing_after_rerun(tmp_path, clip_dir, tiny_
             "    orig(self, path)\n"
             "    os.kill(os.getpid(), signal.SIGKILL)\n"
             "exr.OpenEXR.File.write = write\n"
-            "from hdrnet.reconstruct_cli import main\n"
+            "from hdrnet.cli.reconstruct import main\n"
             f"sys.exit(main({_args(clip_dir, out, tiny_weights)!r}))\n")
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True)
     assert proc.returncode == -9

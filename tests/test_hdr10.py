@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from conftest import make_clip
 
+from hdrnet.cli.reconstruct import main as reconstruct
 from hdrnet.io import read_exr
 from hdrnet.io.exr import REC709_CHROMATICITIES
 from hdrnet.io.video_out import (
@@ -26,7 +27,6 @@ from hdrnet.io.video_out import (
     write_hdr10_video,
     ycbcr420_to_pq,
 )
-from hdrnet.reconstruct_cli import main as reconstruct
 
 #: half a 10-bit limited-range code step, in PQ signal units, for luma (876 steps) and chroma
 #: (896 steps): the rounding error of one sample

@@ -11,6 +11,7 @@ import pytest
 import torch
 from conftest import make_clip, tiny_net
 
+from hdrnet.cli.reconstruct import main as reconstruct
 from hdrnet.inference import (
     CheckpointError,
     Reconstructor,
@@ -20,7 +21,6 @@ from hdrnet.inference import (
     window_indices,
 )
 from hdrnet.io import read_exr
-from hdrnet.reconstruct_cli import main as reconstruct
 
 
 def test_window_indices_use_the_side_they_have():

@@ -7,7 +7,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from hdrnet.plot_cli import main, read_metrics
+from hdrnet.cli.plot import main, read_metrics
 
 CSV = """epoch,step,train/loss,val/psnr_t,val/psnr_l,val/epe
 0,9,0.08,,,

@@ -5,7 +5,7 @@
 - :mod:`hdrnet.data.bench`: :func:`benchmark_generator`, the speed of the synthetic pipeline.
 - :mod:`hdrnet.data.datamodule`: :class:`HDRVideoDataModule` for LightningCLI (imported on first
   use, so the rest of the package imports without Lightning).
-- :mod:`hdrnet.data.synth_cli`: ``hdrnet synth``.
+- :mod:`hdrnet.cli.synth`: ``hdrnet synth``.
 """
 
 from __future__ import annotations

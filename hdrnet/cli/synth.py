@@ -27,9 +27,11 @@ from pathlib import Path
 import numpy as np
 import torch
 import torch.nn.functional as F
+from jsonargparse import Namespace
 from torch import Tensor
 
 from hdrnet.camera import NoiseModel, get_response
+from hdrnet.cli.parsing import VALUES_RULE, CommandParser, integer
 from hdrnet.data.synthetic import (
     MOTION_PRESETS,
     CameraParams,
@@ -41,7 +43,7 @@ from hdrnet.data.synthetic import (
 from hdrnet.photometry import tonemapped
 from hdrnet.viz import flow_to_rgb
 
-__all__ = ["build_parser", "flow_to_rgb", "main"]
+__all__ = ["build_parser", "main"]
 
 PROG = "hdrnet synth"
 #: Widest contact sheet in pixels.
@@ -52,8 +54,11 @@ SHEET_FRAMES = 6
 MAX_PIXELS = 200_000_000
 
 
-def _size(text: str) -> tuple[int, int]:
-    """``WxH`` (or one number for a square) -> (H, W)."""
+def _size(text: str | tuple[int, int]) -> tuple[int, int]:
+    """``WxH`` (or one number for a square) -> (H, W); an (H, W) pair is returned as it is
+    (jsonargparse checks a parsed value by converting it again)."""
+    if isinstance(text, tuple):
+        return text
     m = re.fullmatch(r"\s*(\d+)\s*(?:[xX]\s*(\d+))?\s*", text)
     if not m:
         raise argparse.ArgumentTypeError(f"{text!r} is not a size such as 256x256")
@@ -78,51 +83,27 @@ def _motion(text: str) -> str:
     return key
 
 
-class _Parser(argparse.ArgumentParser):
-    """An argument parser whose errors are one line on stderr (exit status 2)."""
-
-    def error(self, message: str) -> None:  # type: ignore[override]
-        self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
-
-
-def build_parser() -> argparse.ArgumentParser:
-    """The argument parser of ``hdrnet synth``."""
-    p = _Parser(
-        prog=PROG,
-        description="Write a procedural alternating-exposure LDR clip with ground-truth HDR, "
-                    "optical flow and occlusion masks.",
-    )
-    p.add_argument("--output", required=True, type=Path, metavar="DIR",
+def build_parser() -> CommandParser:
+    """The argument parser of ``hdrnet synth`` (its errors are one line, status 2)."""
+    p = CommandParser(
+        PROG, "Write a procedural alternating-exposure LDR clip with ground-truth HDR, "
+              "optical flow and occlusion masks.", epilog=VALUES_RULE, one_line_errors=True)
+    p.add_argument("--output", required=True, metavar="DIR",
                    help="output folder (created; existing files of the same names are replaced)")
-    p.add_argument("--frames", type=int, default=8, metavar="N", help="frames (>= 2, default 8)")
-    p.add_argument("--size", type=_size, default=(256, 256), metavar="WxH",
+    p.add_argument("--frames", type=integer, default=8, metavar="N", help="frames (>= 2, default 8)")
+    p.add_argument("--size", type=_size, default="256x256", metavar="WxH",
                    help="frame size (default 256x256)")
     p.add_argument("--exposures", default="-2,1", metavar="EVS",
                    help="exposure cycle in EV from the first frame (default -2,1)")
-    p.add_argument("--seed", type=int, default=0, help="scene and camera seed (default 0)")
+    p.add_argument("--seed", type=integer, default=0, help="scene and camera seed (default 0)")
     p.add_argument("--motion", type=_motion, default="normal",
                    help="slow, normal, fast, or pixels per frame (default normal)")
     p.add_argument("--response", default="srgb",
                    help="camera response: srgb, gamma[:g], sigmoid[:n,s], linear, a table file, "
                         "or 'random' for a random training camera (default srgb)")
-    p.add_argument("--bits", type=int, choices=(8, 16), default=8,
+    p.add_argument("--bits", type=integer, choices=(8, 16), default=8,
                    help="bit depth of the PNG frames (default 8)")
     return p
-
-
-def _join_negative_values(argv: list[str]) -> list[str]:
-    """Let ``--exposures -2,1`` work: argparse would take ``-2,1`` for an option."""
-    out: list[str] = []
-    i = 0
-    while i < len(argv):
-        arg = argv[i]
-        if arg == "--exposures" and i + 1 < len(argv) and re.match(r"-[\d.]", argv[i + 1]):
-            out.append(f"--exposures={argv[i + 1]}")
-            i += 2
-            continue
-        out.append(arg)
-        i += 1
-    return out
 
 
 def _resize(image: Tensor, scale: float) -> Tensor:
@@ -151,7 +132,7 @@ def _write_npy(path: Path, array: Tensor) -> None:
         np.save(f, array.numpy().astype(np.float32))
 
 
-def _run(args: argparse.Namespace) -> int:
+def _run(args: Namespace) -> int:
     from hdrnet.io import InputError, parse_exposure_cycle, write_exr, write_ldr, write_sidecar
 
     if args.frames < 2:
@@ -181,7 +162,7 @@ def _run(args: argparse.Namespace) -> int:
     ldr = render_exposures(clip.hdr, evs, camera, generator)
     gt = camera.radiance(clip.hdr)
 
-    out: Path = args.output
+    out = Path(args.output)
     if out.exists() and not out.is_dir():
         raise InputError(out, "exists and is not a folder")
     names = [f"frame_{i:04d}" for i in range(n)]
@@ -244,11 +225,9 @@ def main(argv: list[str] | None = None) -> int:
     """
     from hdrnet.io import InputError
 
-    parser = build_parser()
-    args_list = _join_negative_values(list(sys.argv[1:] if argv is None else argv))
     try:
-        args = parser.parse_args(args_list)
-    except SystemExit as exc:  # argparse has printed usage and the error
+        args = build_parser().parse_args(argv)
+    except SystemExit as exc:  # the parser has printed the error (or --help)
         return int(exc.code or 0)
     try:
         return _run(args)

@@ -13,32 +13,36 @@ are skipped (``--overwrite`` starts again).
 
 from __future__ import annotations
 
-import argparse
 import sys
 from pathlib import Path
+
+from jsonargparse import Namespace
+
+from hdrnet.cli.parsing import VALUES_RULE, CommandParser, integer, real
 
 __all__ = ["build_parser", "evaluate", "main"]
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser() -> CommandParser:
+    """The options of ``hdrnet evaluate``."""
     from hdrnet.data.real.datamodule import FORMATS
 
-    p = argparse.ArgumentParser(prog="hdrnet evaluate", description="Score hdrnet on a public "
-                                "HDR video dataset by the field's protocol (README: 'Evaluating "
-                                "on public HDR video datasets').")
+    p = CommandParser("hdrnet evaluate", "Score hdrnet on a public HDR video dataset by the "
+                      "field's protocol (README: 'Evaluating on public HDR video datasets').",
+                      epilog=VALUES_RULE)
     p.add_argument("root", help="the dataset folder")
     p.add_argument("--format", required=True, choices=FORMATS, help="the dataset's layout")
     p.add_argument("--output", required=True, help="folder for results.csv, summary.md, pred/")
     p.add_argument("--model", default=None,
                    help="checkpoint or weights file (default: the shipped model for the "
                         "scenes' exposure count)")
-    p.add_argument("--num-exposures", type=int, default=None, choices=(2, 3),
+    p.add_argument("--num-exposures", type=integer, default=None, choices=(2, 3),
                    help="score only the scenes with this many exposures (default: all)")
-    p.add_argument("--ev-gap", type=float, default=3.0,
+    p.add_argument("--ev-gap", type=real, default=3.0,
                    help="realhdrv: EV gap between Input_k folders (default 3)")
     p.add_argument("--exposures", default="-2,1",
                    help="exr: the EV cycle the sequences are rendered with, e.g. "
-                        "--exposures=-2,0,2 (default -2,1)")
+                        "--exposures -2,0,2 (default -2,1)")
     p.add_argument("--response", default=None,
                    help="exr: camera response (default srgb); realhdrv: gamma:<g> (default "
                         "gamma:2.2)")
@@ -53,7 +57,7 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def evaluate(args: argparse.Namespace) -> list[dict[str, str]]:
+def evaluate(args: Namespace) -> list[dict[str, str]]:
     """Run the test loop for every exposure count in the root; returns results.csv's rows."""
     import lightning as L
 
@@ -108,6 +112,7 @@ def evaluate(args: argparse.Namespace) -> list[dict[str, str]]:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run ``hdrnet evaluate``: 0 on success, 2 for a bad dataset or model (one line)."""
     from hdrnet.evaluation.results import mean_psnr_t
     from hdrnet.inference import CheckpointError
     from hdrnet.io import InputError
@@ -124,6 +129,3 @@ def main(argv: list[str] | None = None) -> int:
     print(f"mean PSNR-T {mean_psnr_t(rows):.2f} dB over {len(rows)} frames")
     return 0
 
-
-if __name__ == "__main__":
-    sys.exit(main())

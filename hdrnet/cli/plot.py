@@ -8,13 +8,14 @@ resumed continuation, or two runs to compare).
 
 from __future__ import annotations
 
-import argparse
 import csv
 import math
 import sys
 from pathlib import Path
 
 import numpy as np
+
+from hdrnet.cli.parsing import CommandParser
 
 __all__ = ["main", "read_metrics", "draw_curves"]
 
@@ -126,19 +127,21 @@ def draw_curves(paths: list[Path], keys: tuple[str, ...] = DEFAULT_KEYS) -> np.n
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="hdrnet plot", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("csv", nargs="+", type=Path, help="CSVLogger metrics.csv file(s)")
-    p.add_argument("--output", type=Path, default=None,
+    """Run ``hdrnet plot``: 0 on success, 2 for an unreadable CSV or an unwritable PNG."""
+    p = CommandParser("hdrnet plot", __doc__, raw_description=True)
+    p.add_argument("csv", nargs="+", help="CSVLogger metrics.csv file(s)")
+    p.add_argument("--output", default=None,
                    help="PNG to write (default: curves.png beside the first CSV)")
-    p.add_argument("--keys", default=",".join(DEFAULT_KEYS),
+    # dest: a jsonargparse Namespace has a keys() method
+    p.add_argument("--keys", dest="panel_keys", metavar="KEYS", default=",".join(DEFAULT_KEYS),
                    help="comma-separated metric columns, one panel each")
     args = p.parse_args(argv)
     from hdrnet.io.errors import atomic_path
 
+    csvs = [Path(c) for c in args.csv]
     try:
-        img = draw_curves(args.csv, tuple(k.strip() for k in args.keys.split(",") if k.strip()))
-        out = args.output or args.csv[0].with_name("curves.png")
+        img = draw_curves(csvs, tuple(k.strip() for k in args.panel_keys.split(",") if k.strip()))
+        out = Path(args.output) if args.output else csvs[0].with_name("curves.png")
         import cv2
 
         ok, buf = cv2.imencode(".png", img)
@@ -152,6 +155,3 @@ def main(argv: list[str] | None = None) -> int:
     print(f"wrote {out}")
     return 0
 
-
-if __name__ == "__main__":
-    sys.exit(main())

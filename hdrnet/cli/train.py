@@ -1,11 +1,7 @@
-"""The ``hdrnet`` console script.
-
-    hdrnet fit|validate|test|predict -c configs/....yaml   (LightningCLI)
-    hdrnet synth --output DIR ...                         (synthetic clip with ground truth)
-    hdrnet reconstruct INPUT --exposures=-2,1 --output DIR (HDR from footage)
-    hdrnet export CKPT OUT.pt                             (training checkpoint -> weights)
-    hdrnet plot runs/NAME/version_N/metrics.csv           (training curves as a PNG)
-    hdrnet evaluate ROOT --format deephdrvideo --output DIR (score on a public dataset)
+"""``hdrnet fit|validate|test|predict``: LightningCLI over :class:`hdrnet.module.HDRVideoModule`
+and the data module the subcommand needs (training clips, a benchmark's test split, or a
+user's clip for predict). Checkpoints given with ``--ckpt_path`` are checked weights-only
+first, so a wrong file is refused in one line.
 """
 
 from __future__ import annotations
@@ -14,16 +10,11 @@ import sys
 
 __all__ = ["main"]
 
-_SUBCOMMANDS = {
-    "synth": "hdrnet.data.synth_cli",
-    "reconstruct": "hdrnet.reconstruct_cli",
-    "export": "hdrnet.export_cli",
-    "evaluate": "hdrnet.evaluate_cli",
-    "plot": "hdrnet.plot_cli",
-}
 
-
-def _lightning_cli(args: list[str], from_argv: bool) -> int:
+def main(args: list[str], from_argv: bool = False) -> int:
+    """Run LightningCLI on ``args`` (``from_argv``: let it read ``sys.argv`` itself, as the
+    console script does); returns the exit status: 2 for a refused input or checkpoint, 1
+    for a run stopped by a training fault."""
     from lightning.pytorch.cli import LightningCLI, SaveConfigCallback
 
     from hdrnet.data.real.datamodule import config_selects_benchmark
@@ -97,17 +88,3 @@ def _lightning_cli(args: list[str], from_argv: bool) -> int:
         print(f"hdrnet {args[0] if args else ''}: error: {one_line(exc)}", file=sys.stderr)
         return 1
     return 0
-
-
-def main(argv: list[str] | None = None) -> int:
-    args = list(sys.argv[1:] if argv is None else argv)
-    if args and args[0] in _SUBCOMMANDS:
-        import importlib
-
-        module = importlib.import_module(_SUBCOMMANDS[args[0]])
-        return int(module.main(args[1:]) or 0)
-    return _lightning_cli(args, from_argv=argv is None)
-
-
-if __name__ == "__main__":
-    sys.exit(main())

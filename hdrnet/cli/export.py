@@ -3,14 +3,16 @@
 
 from __future__ import annotations
 
-import argparse
 import sys
+
+from hdrnet.cli.parsing import CommandParser
 
 __all__ = ["main"]
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="hdrnet export", description=__doc__)
+    """Run ``hdrnet export``: 0 on success, 2 for a file that is no checkpoint."""
+    p = CommandParser("hdrnet export", __doc__)
     p.add_argument("checkpoint", help="a Lightning checkpoint of HDRVideoModule (e.g. last.ckpt)")
     p.add_argument("output", help="weights file to write (.pt)")
     p.add_argument("--note", default="", help="free text stored in the file's metadata")
@@ -43,6 +45,3 @@ def _count(ckpt: object, key: str) -> int:
     value = ckpt.get(key, -1) if isinstance(ckpt, dict) else -1
     return int(value) if isinstance(value, int) and not isinstance(value, bool) else -1
 
-
-if __name__ == "__main__":
-    sys.exit(main())

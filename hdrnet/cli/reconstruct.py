@@ -1,4 +1,4 @@
-"""``hdrnet reconstruct INPUT --exposures=-2,1 --response srgb --output DIR``.
+"""``hdrnet reconstruct INPUT --exposures -2,1 --response srgb --output DIR``.
 
 Writes ``DIR/<input stem>.exr`` for every input frame (linear HDR in EV-0 units, half float,
 lossless PIZ by default, exposure attributes). Frames already written are skipped unless
@@ -8,7 +8,6 @@ atomically. ``--preview`` also writes tone-mapped PNGs (``DIR/preview/``) and ``
 
 from __future__ import annotations
 
-import argparse
 import sys
 import time
 import warnings
@@ -16,42 +15,33 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from jsonargparse import Namespace
 
 from hdrnet.camera import get_response, mu_law, normalize_hdr
+from hdrnet.cli.parsing import (
+    VALUES_RULE,
+    CommandParser,
+    integer,
+    positive_int,
+    power_of_two,
+    real,
+)
 
-__all__ = ["main", "tone_map_preview", "write_preview_video"]
-
-
-def _positive_int(text: str) -> int:
-    """argparse type: a whole number >= 1."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be 1 or more, got {value}")
-    return value
+__all__ = ["build_parser", "main", "tone_map_preview", "write_preview_video"]
 
 
-def _power_of_two(text: str) -> int:
-    """argparse type: 1, 2, 4, 8, ..."""
-    value = _positive_int(text)
-    if value & (value - 1):
-        raise argparse.ArgumentTypeError(f"must be a power of two (1, 2, 4, 8, ...), got {value}")
-    return value
-
-
-def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        prog="hdrnet reconstruct",
-        description="Reconstruct linear HDR frames (EXR) from an alternating-exposure LDR clip.")
+def build_parser() -> CommandParser:
+    """The options of ``hdrnet reconstruct``."""
+    p = CommandParser(
+        "hdrnet reconstruct", "Reconstruct linear HDR frames (EXR) from an alternating-exposure LDR clip.",
+        epilog=VALUES_RULE)
     p.add_argument("input", help="a folder of frames (PNG/TIFF/JPEG) or a video file")
     p.add_argument("--output", "-o", required=True, help="output folder")
     p.add_argument("--exposures", default=None,
                    help="EV cycle from the first frame, e.g. -2,1 or -2,0,2; 'auto' finds it "
                         "(EXIF exposure times, else the frames; darkest = EV -2); default: "
                         "the exposures sidecar file in the input folder")
-    p.add_argument("--exposure-offset", type=int, default=0,
+    p.add_argument("--exposure-offset", type=integer, default=0,
                    help="position in the cycle of the first frame (default 0)")
     p.add_argument("--response", default="srgb",
                    help="camera response: srgb, linear, gamma[:γ], sigmoid[:n,σ] or a table file")
@@ -60,8 +50,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--device", default="cpu", help="cpu, cuda, cuda:1, ...")
     p.add_argument("--precision", default="fp32", choices=["fp32", "fp16", "bf16"],
                    help="fp16/bf16 use CUDA autocast")
-    p.add_argument("--threads", type=_positive_int, default=None, help="torch CPU threads")
-    p.add_argument("--scale", type=_power_of_two, default=None,
+    p.add_argument("--threads", type=positive_int, default=None, help="torch CPU threads")
+    p.add_argument("--scale", type=power_of_two, default=None,
                    help="flow/head resolution factor (default: automatic by frame size)")
     p.add_argument("--float32", action="store_true", help="write float32 EXRs (default half)")
     p.add_argument("--compression", default="piz", choices=["piz", "zip", "dwaa", "none"])
@@ -71,12 +61,12 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--video", default=None, metavar="OUT.mp4",
                    help="also write a 10-bit HEVC HDR10 video (PQ, BT.2020) there, and its SDR "
                         "preview beside it (OUT.sdr.mp4); .mp4, .mov or .mkv")
-    p.add_argument("--nits", type=float, default=None,
+    p.add_argument("--nits", type=real, default=None,
                    help="cd/m2 per EV-0 unit in the HDR10 video (default 100: 1.0, where an "
                         "EV-0 exposure clips, is SDR reference white)")
     p.add_argument("--video-lossless", action="store_true",
                    help="lossless HEVC for --video (large files; archiving)")
-    p.add_argument("--fps", type=float, default=None,
+    p.add_argument("--fps", type=real, default=None,
                    help="frame rate of the preview and video (default: the input video's, "
                         "30 for a folder of frames)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -112,7 +102,9 @@ def write_preview_video(pngs: list[Path], path: Path, fps: float = 12.0) -> None
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = _parser().parse_args(argv)
+    """Run ``hdrnet reconstruct``: 0 on success, 2 on bad input (one line on stderr), 130
+    when interrupted; a bad option exits with status 2 (``SystemExit``) after the usage."""
+    args = build_parser().parse_args(argv)
     from hdrnet.io.errors import one_line
 
     # library warnings (torch, Pillow) never ride along with an error; after a successful
@@ -131,11 +123,11 @@ def _out_of_memory(exc: BaseException) -> bool:
     return isinstance(exc, MemoryError) or "out of memory" in text or "can't allocate" in text
 
 
-def _run(args: argparse.Namespace) -> int:
+def _run(args: Namespace) -> int:
     from hdrnet.inference import CheckpointError, Reconstructor
-    from hdrnet.io import InputError, write_exr, write_ldr
+    from hdrnet.io import InputError, write_ldr
     from hdrnet.io.errors import one_line, remove_stale_temps
-    from hdrnet.io.outputs import ExpectedFrame, plan_resume
+    from hdrnet.io.outputs import FrameWriter
 
     try:
         try:
@@ -147,12 +139,12 @@ def _run(args: argparse.Namespace) -> int:
         if out_dir.exists() and not out_dir.is_dir():
             raise InputError(out_dir, "is a file; --output must be a folder")
         out_dir.mkdir(parents=True, exist_ok=True)
-        targets = [out_dir / f"{name}.exr" for name in seq.names]
+        writer = FrameWriter.for_sequence(out_dir, seq, half=not args.float32,
+                                          compression=args.compression)
+        targets = writer.targets
         # resume: verify what is there (readable, right size and attributes), remove the
         # temp files of a killed run
-        plan = plan_resume(targets, seq.size, [
-            ExpectedFrame(i, float(ev), _relative_source(seq.paths[i], seq))
-            for i, ev in enumerate(seq.exposures)], overwrite=args.overwrite)
+        plan = writer.plan(seq.size, seq.exposures, seq.paths, overwrite=args.overwrite)
         remove_stale_temps(out_dir / "preview")
         todo = plan.todo
         k = len(set(seq.exposures))
@@ -178,11 +170,7 @@ def _run(args: argparse.Namespace) -> int:
     start = time.perf_counter()
     try:
         for i, hdr in rec.stream(seq, seq.exposures, response, only=todo):
-            attrs = {"ev": float(seq.exposures[i]), "frame_index": int(i),
-                     "source_file": _relative_source(sources[i], seq),
-                     "hdr_units": "linear EV-0"}
-            write_exr(targets[i], hdr, half=not args.float32, compression=args.compression,
-                      attributes=attrs)
+            writer.write(i, hdr, seq.exposures[i], sources[i])
             if args.preview:
                 write_ldr(preview_dir / f"{names[i]}.png",
                           tone_map_preview(hdr, ev_min).astype(np.float32) / 255.0, bits=8)
@@ -237,7 +225,7 @@ def _run(args: argparse.Namespace) -> int:
 FRAME_CACHE = 2
 
 
-def _open_sequence(args: argparse.Namespace, response: object) -> object:
+def _open_sequence(args: Namespace, response: object) -> object:
     """The input as an LDRSequence; ``--exposures auto`` finds the exposures (EXIF or frames)."""
     from hdrnet.io import LDRSequence
 
@@ -257,7 +245,7 @@ def _open_sequence(args: argparse.Namespace, response: object) -> object:
     return LDRSequence(args.input, exposures=found.evs, cache_size=FRAME_CACHE)
 
 
-def _video_options(args: argparse.Namespace, seq: object) -> tuple[float, float]:
+def _video_options(args: Namespace, seq: object) -> tuple[float, float]:
     """Frame rate (--fps, else the input video's, else DEFAULT_FPS) and --nits, checked."""
     from hdrnet.io.video_out import DEFAULT_FPS, DEFAULT_NITS, check_video_options
 
@@ -272,21 +260,9 @@ def _video_options(args: argparse.Namespace, seq: object) -> tuple[float, float]
     return float(fps), float(nits)
 
 
-def _relative_source(source: Path, seq: object) -> str:
-    """``source_file``: the frame's path relative to the input folder (a video: its name)."""
-    base = seq.path if seq.path.is_dir() else seq.path.parent
-    try:
-        return Path(source).resolve().relative_to(base.resolve()).as_posix()
-    except ValueError:
-        return Path(source).name
-
-
 def _read_back(path: Path) -> torch.Tensor:
     from hdrnet.io import read_exr
 
     arr, _ = read_exr(path)
     return torch.from_numpy(arr).permute(2, 0, 1)
 
-
-if __name__ == "__main__":
-    sys.exit(main())
