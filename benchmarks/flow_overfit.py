@@ -28,6 +28,7 @@ def main(argv: list[str] | None = None) -> int:
     from hdrnet.losses import HDRLoss
     from hdrnet.metrics import epe
     from hdrnet.models import HDRNet
+    from hdrnet.models.inputs import Frames
 
     torch.set_num_threads(args.threads)
     ds = SyntheticHDRVideoDataset(4, size=128, seed=11)
@@ -38,7 +39,7 @@ def main(argv: list[str] | None = None) -> int:
     opt = torch.optim.Adam(net.parameters(), lr=args.lr)
     idx = [0, 2]
     for step in range(args.steps + 1):
-        out = net(batch["ldr"], batch["ev"], batch["lin"], flow_levels=True)
+        out = net(Frames.of(batch), flow_levels=True)
         loss = loss_fn(out, batch, net)["loss"]
         if step % 10 == 0:
             err = epe(out["flow_ref_to"][:, idx].flatten(0, 1),

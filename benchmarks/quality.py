@@ -35,8 +35,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from hdrnet.inference import auto_scale, load_model, scaled
+from hdrnet.inference import auto_scale, load_model
 from hdrnet.metrics import hdr_metrics, psnr_l_brightest
+from hdrnet.models.inputs import Ablation, Flows, Frames, Scales
 from hdrnet.models.network import CANONICAL, HDRNet
 from hdrnet.photometry import tonemapped
 from hdrnet.viz import flow_to_rgb
@@ -89,35 +90,31 @@ def oracle_hdr(net: HDRNet, sample: dict) -> torch.Tensor:
                                 sample["oracle_ev"][None])
 
 
-#: ablation rows -> the network switch they turn off (no_refinement: the refinement head's
+#: ablation rows -> the part of the graph they switch off (no_refinement: the refinement head's
 #: prior alone, the merge head as trained)
-ABLATION_SWITCHES = {"no_unseen_fill": "unseen_fill", "no_occlusion_fixing": "occlusion_fixing",
-                     "no_refinement": "refinement"}
+ABLATIONS = {"no_unseen_fill": Ablation(unseen_fill=False),
+             "no_occlusion_fixing": Ablation(occlusion_fixing=False),
+             "no_refinement": Ablation(refinement=False)}
 
 
 @torch.no_grad()
-def run_method(net: HDRNet, sample: dict, method: str) -> tuple[torch.Tensor, torch.Tensor | None]:
+def run_method(net: HDRNet, sample: dict, method: str, scales: Scales = Scales()
+               ) -> tuple[torch.Tensor, torch.Tensor | None]:
     """HDR (3, H, W) of one sample by one method, and the flow ref->first neighbour it used."""
-    ldr, lin, ev = sample["ldr"][None], sample["lin"][None], sample["ev"][None]
+    frames = Frames(sample["ldr"][None], sample["lin"][None], sample["ev"][None])
+    ldr = frames.ldr
     c = ldr.shape[1] // 2
     if method == "oracle":
         return oracle_hdr(net, sample)[0], None
     if method in ("hdrnet", "cnn_only"):
-        out = net(ldr, ev, lin)
-    elif method in ABLATION_SWITCHES:  # the network with one of its run-time switches off
-        name = ABLATION_SWITCHES[method]
-        saved = getattr(net, name)
-        setattr(net, name, False)
-        try:
-            out = net(ldr, ev, lin)
-        finally:
-            setattr(net, name, saved)
+        out = net(frames, scales=scales)
+    elif method in ABLATIONS:  # the network with one part switched off
+        out = net(frames, scales=scales, ablation=ABLATIONS[method])
     elif method == "no_alignment":
         zero = torch.zeros(1, ldr.shape[1], 2, *ldr.shape[-2:])
-        out = net.reconstruct(ldr, ev, lin, zero, zero)
+        out = net(frames, Flows(zero, zero), scales=scales)
     elif method == "dis":
-        ref_to, to_ref = dis_flows(sample)
-        out = net.reconstruct(ldr, ev, lin, ref_to, to_ref)
+        out = net(frames, Flows(*dis_flows(sample)), scales=scales)
     else:
         raise ValueError(method)
     return out["hdr"][0], out["flow_ref_to"][0, c - 1]
@@ -199,8 +196,7 @@ def evaluate(args: argparse.Namespace) -> list[dict]:
             for m in methods:
                 model = cnn_only if m == "cnn_only" else net
                 t = time.perf_counter()
-                with scaled(model, *auto_scale(model, *hw)):
-                    hdr, flow = run_method(model, sample, m)
+                hdr, flow = run_method(model, sample, m, auto_scale(model, *hw))
                 seconds[m] += time.perf_counter() - t
                 outs[m] = (hdr, flow)
                 met = hdr_metrics(hdr[None], sample["hdr"][None], ev_min)

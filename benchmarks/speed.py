@@ -58,8 +58,9 @@ def _one(size: str, k: int, device: str, precision: str, threads: int, frames: i
     import torch
     from torch.utils.flop_counter import FlopCounterMode
 
-    from hdrnet.inference import Reconstructor, auto_scale, scaled
+    from hdrnet.inference import Reconstructor, auto_scale
     from hdrnet.models import HDRNet
+    from hdrnet.models.inputs import Flows, Frames
 
     torch.set_num_threads(threads)
     h, w = SIZES[size]
@@ -109,14 +110,14 @@ def _one(size: str, k: int, device: str, precision: str, threads: int, frames: i
     ev = torch.tensor([[cycle[i % k] for i in range(2 * k - 1)]], device=device)
     lin = ldr.pow(2.2)
     scale = rec.scale or auto_scale(net, h, w)
-    with torch.inference_mode(), scaled(net, *scale), FlopCounterMode(display=False) as fc:
+    with torch.inference_mode(), FlopCounterMode(display=False) as fc:
         c = k - 1
         for d in range(1, k if flops else 1):
             net.pair_flows(lin[:, c], ev[:, c], ldr[:, c], lin[:, c + d], ev[:, c + d],
-                           ldr[:, c + d])
+                           ldr[:, c + d], flow_scale=net.flow_scale * scale.flow)
         flows = torch.zeros(1, 2 * k - 1, 2, h, w, device=device)
         if flops:
-            net.reconstruct(ldr, ev, lin, flows, flows)
+            net(Frames(ldr, lin, ev), Flows(flows, flows), scales=scale)
     flops = fc.get_total_flops() if flops else float("nan")
     med = statistics.median(steady)
     peak = _matmul_peak(device)

@@ -34,6 +34,7 @@ from torch.utils.data import DataLoader, Dataset, default_collate
 
 from hdrnet.data.datamodule import HDRVideoDataModule
 from hdrnet.losses import HDRLoss
+from hdrnet.models.inputs import Frames
 from hdrnet.models.network import HDRNet
 
 VARIANTS = ("configured", "cached", "bf16", "channels_last", "no_fill", "one_thread")
@@ -118,7 +119,7 @@ def measure(config: Path, variant: str, steps: int, threads: int, batch_size: in
         if i == 1:  # the first step (worker start-up, allocations) is not timed
             start = time.perf_counter()
         with autocast:
-            out = net(batch["ldr"], batch["ev"], batch["lin"], flow_levels=loss.needs_flow_levels)
+            out = net(Frames.of(batch), flow_levels=loss.needs_flow_levels)
             terms = loss(out, batch, net)
         opt.zero_grad(set_to_none=True)
         terms["loss"].backward()

@@ -1,10 +1,12 @@
 # The shipped 3-exposure model (EV -2, 0, +2): fine-tuned from the shipped 2-exposure model
-# (flow CNN and refinement head carry over; the merge head starts from its prior).
+# (flow CNN and refinement head carry over; the merge head starts from its prior) on the same
+# data as finetune_2exp.yaml (photo textures, 0-40 px motion, linear HDR term, unseen fill).
 #   hdrnet fit -c configs/finetune_3exp.yaml
-# Everything is train_3exp.yaml's (itself train_2exp.yaml's with three exposures) except the
-# dotted keys below; `--print_config` shows the merged result.
-config: train_3exp.yaml
-trainer.max_steps: 100
+# Everything is finetune_2exp.yaml's (itself train_2exp.yaml's with overrides) except the dotted
+# keys below; `--print_config` shows the merged result.
+config: finetune_2exp.yaml
+trainer.max_steps: 400
+trainer.max_time: "00:01:50:00"
 trainer.val_check_interval: 100
 trainer.logger.init_args.name: finetune_3exp
 trainer.callbacks:
@@ -19,7 +21,16 @@ trainer.callbacks:
   - class_path: lightning.pytorch.callbacks.LearningRateMonitor
     init_args:
       logging_interval: step
-model.transfer_weights: hdrnet/weights/hdrnet_2exp.pt
-model.optimizer.init_args.lr: 0.0003
-model.scheduler.init_args.T_max: 100
-data.val_samples: 32
+model.weights: null
+model.transfer_weights: shipped:2
+model.optimizer:
+  class_path: torch.optim.AdamW
+  init_args:
+    lr: 0.0003
+    weight_decay: 0.0001
+model.scheduler:
+  class_path: torch.optim.lr_scheduler.CosineAnnealingLR
+  init_args:
+    T_max: 400
+    eta_min: 0.00001
+data.exposures: [-2.0, 0.0, 2.0]

@@ -18,10 +18,10 @@ trainer:
         output: eval_out/exr
         replace_well_exposed: false
         temporal: true
-        auto_scale: true
         resume: true
 model:
   weights: default
+  test_scale: auto  # large frames run flow and heads at reduced size, as in hdrnet reconstruct
   net:
     class_path: hdrnet.models.HDRNet
     init_args:

@@ -10,6 +10,8 @@ stream, one frame at a time, with each flow between two frames computed once.
 from __future__ import annotations
 
 import contextlib
+import copy
+import functools
 from collections import OrderedDict
 from dataclasses import dataclass
 from importlib import resources
@@ -22,8 +24,9 @@ from torch import Tensor
 
 from hdrnet import validation
 from hdrnet.camera import Response, get_response
+from hdrnet.cycle import check_cycle, window_indices
+from hdrnet.models.inputs import Flows, Frames, Scales
 from hdrnet.models.network import HDRNet
-from hdrnet.tiling import reconstruct_tiled
 from hdrnet.validation import CheckpointError
 
 __all__ = [
@@ -33,7 +36,6 @@ __all__ = [
     "Reconstructor",
     "window_indices",
     "auto_scale",
-    "scaled",
     "keep_large_allocations",
     "CheckpointError",
 ]
@@ -93,27 +95,7 @@ def load_model(source: str | Path | None = None, num_exposures: int = 2,
     return validation.build_network(path, *validation.checkpoint_contents(path, ckpt)).eval()
 
 
-def window_indices(n: int, length: int, num_exposures: int) -> list[int]:
-    """Frame indices of the window of reference ``n`` in a clip of ``length`` frames.
-
-    A neighbour outside the clip is replaced by the nearest frame of the same exposure inside it
-    (so the first and last frames are reconstructed from the side they have).
-    """
-    k = num_exposures
-    if length < k:
-        raise ValueError(f"a {k}-exposure clip needs at least {k} frames, got {length}")
-    out = []
-    for off in range(-(k - 1), k):
-        i = n + off
-        while i < 0:
-            i += k
-        while i >= length:
-            i -= k
-        out.append(i)
-    return out
-
-
-def auto_scale(net: HDRNet, height: int, width: int) -> tuple[int, int]:
+def auto_scale(net: HDRNet, height: int, width: int) -> Scales:
     """Multipliers (flow, heads) of the network's own flow and head scales for a frame size:
     the smallest powers of two that bring the flow CNN's input under FLOW_MAX_SIDE and the
     heads' under HEAD_MAX_SIDE. Small frames (the training sizes) run as trained: (1, 1)."""
@@ -125,7 +107,7 @@ def auto_scale(net: HDRNet, height: int, width: int) -> tuple[int, int]:
             m *= 2
         return m
 
-    return mult(net.flow_scale, FLOW_MAX_SIDE), mult(net.refine.scale, HEAD_MAX_SIDE)
+    return Scales(mult(net.flow_scale, FLOW_MAX_SIDE), mult(net.refine.scale, HEAD_MAX_SIDE))
 
 
 _ALLOCATOR_TUNED = False
@@ -158,18 +140,6 @@ def keep_large_allocations() -> None:
     libc.mallopt(m_trim_threshold, 1 << 30)
 
 
-@contextlib.contextmanager
-def scaled(net: HDRNet, flow_mult: int, head_mult: int) -> Iterator[None]:
-    """Temporarily run the flow CNN and the heads at coarser resolution."""
-    saved = net.flow_scale, net.refine.scale, net.merge.scale
-    net.flow_scale = saved[0] * flow_mult
-    net.refine.scale, net.merge.scale = saved[1] * head_mult, saved[2] * head_mult
-    try:
-        yield
-    finally:
-        net.flow_scale, net.refine.scale, net.merge.scale = saved
-
-
 @dataclass
 class _Frame:
     ldr: Tensor  # [1, 3, H, W]
@@ -181,7 +151,8 @@ class Reconstructor:
     """Streams HDR frames out of an alternating-exposure clip.
 
     Args:
-        model: an :class:`HDRNet`, a checkpoint path, or None for the shipped model.
+        model: an :class:`HDRNet` (the reconstructor runs its own copy, so the caller's network
+            is left as it is), a checkpoint path, or None for the shipped model.
         num_exposures: which shipped model to load when ``model`` is None.
         device: "cpu" (default), "cuda", "cuda:1", ...
         precision: "fp32", or "fp16"/"bf16" (CUDA autocast).
@@ -189,7 +160,7 @@ class Reconstructor:
         scale: resolution multiplier of flow and heads (one int for both, or (flow, heads));
             None picks :func:`auto_scale` per frame size.
         tile: warps, refinement and merge run on tiles of at most this side (plus margins,
-            :mod:`hdrnet.tiling`) so that memory does not grow with the frame; 0 never tiles;
+            :mod:`hdrnet.models.tiling`) so that memory does not grow with the frame; 0 never tiles;
             None (default) tiles frames larger than AUTO_TILE_PIXELS with DEFAULT_TILE.
     """
 
@@ -213,13 +184,15 @@ class Reconstructor:
             torch.set_num_threads(int(threads))
         if self.device.type == "cpu":
             keep_large_allocations()
-        net = model if isinstance(model, HDRNet) else load_model(model, num_exposures)
+        net = copy.deepcopy(model) if isinstance(model, HDRNet) else load_model(model,
+                                                                                 num_exposures)
         self.net = net.to(self.device).eval()
         # the heads' convolutions run faster in channels-last on oneDNN (about 2x for one head
         # at 480x272 in a one-off check); the flow CNN's, at lower resolution, do not
         self.net.refine.to(memory_format=torch.channels_last)
         self.net.merge.to(memory_format=torch.channels_last)
-        self.scale = (scale, scale) if isinstance(scale, int) else scale
+        self.scale = None if scale is None else Scales(*((scale, scale) if isinstance(scale, int)
+                                                         else scale))
 
     @property
     def num_exposures(self) -> int:
@@ -258,18 +231,8 @@ class Reconstructor:
             raise ValueError("length is required when frames is a function")
         if len(exposures) != total:
             raise ValueError(f"{len(exposures)} exposures for {total} frames")
-        evs = [float(e) for e in exposures]
-        if not all(np.isfinite(evs)):
-            raise ValueError("exposures hold non-finite values")
+        evs = check_cycle(exposures, self.num_exposures)
         k = self.num_exposures
-        distinct = sorted(set(evs))
-        if len(distinct) != k:
-            raise ValueError(f"the model is for {k} exposures but the clip has {len(distinct)} "
-                             f"distinct exposures {distinct}")
-        for i in range(k, total):
-            if evs[i] != evs[i - k]:
-                raise ValueError(f"frame {i}: exposure {evs[i]} breaks the {k}-exposure cycle "
-                                 f"(frame {i - k} has {evs[i - k]})")
         frame_cache: OrderedDict[int, _Frame] = OrderedDict()
         flow_cache: dict[tuple[int, int], tuple[Tensor, Tensor]] = {}
         scale = None
@@ -283,41 +246,27 @@ class Reconstructor:
             if scale is None:
                 h, w = ref.ldr.shape[-2:]
                 scale = self.scale or auto_scale(self.net, h, w)
-            with scaled(self.net, *scale), self._autocast():
-
-                def pair(i: int, j: int) -> tuple[Tensor, Tensor]:  # flows i->j, j->i, cached
-                    key = (min(i, j), max(i, j))
-                    if key not in flow_cache:
-                        a, b = frame_cache[key[0]], frame_cache[key[1]]
-                        f_ab, f_ba, _ = self.net.pair_flows(a.lin, a.ev, a.ldr, b.lin, b.ev, b.ldr)
-                        flow_cache[key] = (f_ab.float(), f_ba.float())
-                    f_ab, f_ba = flow_cache[key]
-                    return (f_ab, f_ba) if key[0] == i else (f_ba, f_ab)
-
-                flows_ref_to, flows_to_ref = [], []
-                for i in idx:
-                    if i == n:
-                        zero = ref.ldr.new_zeros((1, 2, *ref.ldr.shape[-2:]))
-                        flows_ref_to.append(zero)
-                        flows_to_ref.append(zero)
-                        continue
-                    fwd, bwd = pair(n, i)
-                    flows_ref_to.append(fwd)
-                    flows_to_ref.append(bwd)
+                flow_scale = self.net.flow_scale * scale.flow
+            with self._autocast():
+                pair = functools.partial(self._pair_flows, frames=frame_cache, cache=flow_cache,
+                                         flow_scale=flow_scale)  # (i, j) -> flows i->j, j->i
+                zero = ref.ldr.new_zeros((1, 2, *ref.ldr.shape[-2:]))
+                flows = [pair(n, i) if i != n else (zero, zero) for i in idx]
                 # the unseen fill's flows between the two neighbours of each missing exposure,
                 # needed only where they are darker than the reference (a dark reference is
                 # never filled); at a clip's ends both neighbours can be one frame: no fill
                 groups = [(idx[a], idx[b]) for a, b in zip(*self.net.group_frames(len(idx)))]
                 between = None
-                if (self.net.unseen_fill and all(a != b for a, b in groups)
+                if (self.net.fills_unseen() and all(a != b for a, b in groups)
                         and any(evs[a] < evs[n] for a, _ in groups)):
                     between = torch.stack([torch.stack(pair(a, b), 1) for a, b in groups], 1)
-                # per-frame lists: a tile stacks only its crops, no full-size window copy
-                ldr = [frame_cache[i].ldr for i in idx]  # N x [1, 3, H, W]
-                lin = [frame_cache[i].lin for i in idx]
-                ev = torch.stack([frame_cache[i].ev[0] for i in idx])[None]
-                hdr = reconstruct_tiled(self.net, ldr, ev, lin, flows_ref_to, flows_to_ref,
-                                        self._tile(h, w), flow_between=between)
+                # kept per frame: a tile stacks only its crops, no full-size window copy
+                window = Frames(tuple(frame_cache[i].ldr for i in idx),
+                                tuple(frame_cache[i].lin for i in idx),
+                                torch.stack([frame_cache[i].ev[0] for i in idx])[None])
+                hdr = self.net(window, Flows(tuple(f for f, _ in flows),
+                                             tuple(b for _, b in flows), between),
+                               scales=scale, tile=self._tile(h, w))["hdr"]
             yield n, hdr[0].float().cpu()
             # keep only what later windows can still use: memory stays flat
             lowest = n + 1 - (k - 1)
@@ -325,6 +274,19 @@ class Reconstructor:
                 del frame_cache[i]
             for key in [key for key in flow_cache if key[0] < lowest]:
                 del flow_cache[key]
+
+    def _pair_flows(self, i: int, j: int, frames: dict[int, _Frame],
+                    cache: dict[tuple[int, int], tuple[Tensor, Tensor]], flow_scale: int
+                    ) -> tuple[Tensor, Tensor]:
+        """Flows i->j and j->i, each pair computed once and cached under (min, max)."""
+        key = (min(i, j), max(i, j))
+        if key not in cache:
+            a, b = frames[key[0]], frames[key[1]]
+            f_ab, f_ba, _ = self.net.pair_flows(a.lin, a.ev, a.ldr, b.lin, b.ev, b.ldr,
+                                                flow_scale=flow_scale)
+            cache[key] = (f_ab.float(), f_ba.float())
+        f_ab, f_ba = cache[key]
+        return (f_ab, f_ba) if key[0] == i else (f_ba, f_ab)
 
     def _tile(self, height: int, width: int) -> int | None:
         """Tile side for a frame size (None: untiled)."""
@@ -362,5 +324,5 @@ class Reconstructor:
         response = get_response(response)
         with torch.inference_mode(), self._autocast():
             ldr = ldr.to(self.device)
-            out = self.net(ldr, ev.to(self.device), response.inverse(ldr))
+            out = self.net(Frames(ldr, response.inverse(ldr), ev.to(self.device)))
         return out["hdr"].float().cpu()

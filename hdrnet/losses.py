@@ -131,13 +131,9 @@ class HDRLoss(nn.Module):
         lin_l = CANONICAL.inverse(code_l)
         # the flow CNN only measures here: its weights stay out of this term's graph, so the
         # term moves L towards the reference and cannot teach the CNN to report no motion
-        saved = net.flow_scale
-        net.flow_scale = saved * self.ec_motion_scale
-        try:
-            with _frozen(net.flow_net):
-                f_rl, f_lr, _ = net.pair_flows(lin_ref, ev_ref, ldr_ref, lin_l, ev_l, code_l)
-        finally:
-            net.flow_scale = saved
+        with _frozen(net.flow_net):
+            f_rl, f_lr, _ = net.pair_flows(lin_ref, ev_ref, ldr_ref, lin_l, ev_l, code_l,
+                                           flow_scale=net.flow_scale * self.ec_motion_scale)
         beta = (1.0 - occlusion_mask(f_rl, f_lr)).detach()
         return (beta * _charbonnier(f_rl).sum(1, keepdim=True)).mean()
 

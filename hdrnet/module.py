@@ -12,9 +12,10 @@ from lightning.pytorch.cli import LRSchedulerCallable, OptimizerCallable
 from hdrnet import __version__
 from hdrnet.losses import HDRLoss
 from hdrnet.metrics import epe, hdr_metrics
+from hdrnet.models.inputs import Frames, Scales
 from hdrnet.models.network import HDRNet
 
-__all__ = ["HDRVideoModule", "CHECKPOINT_KEY", "transfer_matching"]
+__all__ = ["HDRVideoModule", "CHECKPOINT_KEY", "transfer_matching", "weights_source"]
 
 #: where hdrnet keeps the network's plain-type configuration inside a Lightning checkpoint
 CHECKPOINT_KEY = "hdrnet"
@@ -24,12 +25,28 @@ def _default_optimizer(params: Any) -> torch.optim.Optimizer:
     return torch.optim.AdamW(params, lr=3e-4, weight_decay=1e-4)
 
 
+def weights_source(spec: str, num_exposures: int) -> tuple[str | None, int]:
+    """A config's weights spec -> (path or None for a shipped model, its exposure count).
+
+    "default" is the shipped model for ``num_exposures``; "shipped:K" the shipped K-exposure
+    model (e.g. a 3-exposure run started from the 2-exposure one); anything else a path.
+    """
+    if spec == "default":
+        return None, num_exposures
+    if spec.startswith("shipped:"):
+        k = spec.split(":", 1)[1]
+        if k not in ("2", "3"):
+            raise ValueError(f"{spec}: the shipped models are shipped:2 and shipped:3")
+        return None, int(k)
+    return spec, num_exposures
+
+
 def transfer_matching(net: HDRNet, source: str) -> list[str]:
-    """Copy the parameters of ``source`` whose names and shapes match into ``net``; returns the
-    names copied."""
+    """Copy the parameters of ``source`` (a path, "default" or "shipped:K") whose names and
+    shapes match into ``net``; returns the names copied."""
     from hdrnet.inference import load_model
 
-    other = load_model(source, num_exposures=net.num_exposures).state_dict()
+    other = load_model(*weights_source(source, net.num_exposures)).state_dict()
     own = net.state_dict()
     copied = [k for k, v in other.items() if k in own and own[k].shape == v.shape]
     net.load_state_dict({**own, **{k: other[k] for k in copied}})
@@ -45,24 +62,31 @@ class HDRVideoModule(L.LightningModule):
         optimizer: optimiser factory (LightningCLI: ``class_path: torch.optim.AdamW``).
         scheduler: learning-rate scheduler factory, stepped every optimisation step.
         weights: start from these weights: a file of :func:`hdrnet.inference.save_weights`,
-            a checkpoint, or "default" for the shipped model (its configuration must match
-            ``net``'s).
+            a checkpoint, "default" for the shipped model or "shipped:K" for the shipped
+            K-exposure one (its configuration must match ``net``'s).
         transfer_weights: initialise every parameter whose name and shape match from this
-            weights file or checkpoint, leave the rest as built (e.g. a 3-exposure model from
+            weights file, checkpoint or "shipped:K", leave the rest as built (e.g. a 3-exposure model from
             the 2-exposure one: the flow CNN and refinement head carry over, the merge head,
             whose inputs depend on the exposure count, starts from its prior).
+        test_scale: resolution of the test and predict steps: "auto" runs flow and heads at
+            :func:`hdrnet.inference.auto_scale`'s multipliers for the frame size, as
+            ``hdrnet reconstruct`` does (frames of training size run as trained); "native"
+            always runs as trained.
     """
 
     def __init__(self, net: HDRNet, loss: HDRLoss | None = None,
                  optimizer: OptimizerCallable = _default_optimizer,
                  scheduler: LRSchedulerCallable | None = None,
-                 weights: str | None = None, transfer_weights: str | None = None) -> None:
+                 weights: str | None = None, transfer_weights: str | None = None,
+                 test_scale: str = "auto") -> None:
         super().__init__()
+        if test_scale not in ("auto", "native"):
+            raise ValueError(f"test_scale must be 'auto' or 'native', got {test_scale!r}")
+        self.test_scale = test_scale
         if weights is not None:
             from hdrnet.inference import load_model
 
-            source = None if weights == "default" else weights
-            loaded = load_model(source, num_exposures=net.num_exposures)
+            loaded = load_model(*weights_source(weights, net.num_exposures))
             if loaded.config != net.config:
                 raise ValueError(f"{weights}: the weights are for a network configured as "
                                  f"{loaded.config}, the config asks for {net.config}")
@@ -87,12 +111,23 @@ class HDRVideoModule(L.LightningModule):
                     f"num_exposures: {k} (or use a config for {k} exposures)")
 
     # ------------------------------------------------------------------ steps
-    def forward(self, ldr: torch.Tensor, ev: torch.Tensor, lin: torch.Tensor) -> dict:
-        return self.net(ldr, ev, lin)
+    def forward(self, frames: Frames, **options: Any) -> dict:
+        """The network's forward (:meth:`HDRNet.forward`)."""
+        return self.net(frames, **options)
+
+    def scales_for(self, frames: Frames, stage: str) -> Scales:
+        """Resolution multipliers of a step: as trained, except test and predict steps with
+        ``test_scale="auto"``."""
+        if stage in ("test", "predict") and self.test_scale == "auto":
+            from hdrnet.inference import auto_scale
+
+            return auto_scale(self.net, *frames.size)
+        return Scales()
 
     def _step(self, batch: dict, stage: str) -> torch.Tensor:
         want_levels = self.loss.needs_flow_levels and "flow_ref_to" in batch
-        out = self.net(batch["ldr"], batch["ev"], batch["lin"], flow_levels=want_levels)
+        frames = Frames.of(batch)
+        out = self.net(frames, scales=self.scales_for(frames, stage), flow_levels=want_levels)
         terms = self.loss(out, batch, self.net)
         bs = batch["ldr"].shape[0]
         on_step = stage == "train"
@@ -122,14 +157,18 @@ class HDRVideoModule(L.LightningModule):
     def test_step(self, batch: dict, batch_idx: int) -> None:
         self._step(batch, "test")
 
-    def predict_step(self, batch: dict, batch_idx: int) -> dict:
-        """HDR of each window, at the same automatic flow/head resolution as ``reconstruct``."""
-        from hdrnet.inference import auto_scale, scaled
+    def on_predict_start(self) -> None:
+        from hdrnet.inference import Reconstructor
 
-        h, w = batch["ldr"].shape[-2:]
-        with scaled(self.net, *auto_scale(self.net, h, w)):
-            out = self.net(batch["ldr"], batch["ev"], batch["lin"])
-        return {"hdr": out["hdr"]}
+        scale = None if self.test_scale == "auto" else 1
+        self._reconstructor = Reconstructor(self.net, device=self.device, scale=scale)
+
+    def predict_step(self, batch: dict, batch_idx: int) -> dict:
+        """HDR of every reference of a chunk of :class:`hdrnet.predict.ClipChunks`, streamed
+        as ``hdrnet reconstruct`` streams a clip (each flow computed once per chunk)."""
+        from hdrnet.predict import predict_chunk
+
+        return predict_chunk(self._reconstructor, batch)
 
     def configure_callbacks(self) -> list:
         """Every run stops on a NaN or infinite loss before it reaches the weights

@@ -4,8 +4,11 @@ several devices or machines (each rank writes its own frames).
     hdrnet predict -c configs/predict.yaml --data.input clip/ --data.output out/ \
         [--data.exposures "[-2, 1]"] [--trainer.devices 2 --trainer.strategy ddp]
 
-Each frame's window is an independent sample here, so flows between neighbours are computed per
-window (twice per pair); ``hdrnet reconstruct`` streams and computes each flow once.
+The clip is split into chunks of up to ``chunk_size`` consecutive frames still to be written.
+A chunk carries its frames plus the K - 1 frames beyond each end that its windows read
+(:func:`hdrnet.cycle.window_indices`), and the predict step streams it with
+:meth:`hdrnet.inference.Reconstructor.stream`: each flow is computed once per chunk, and every
+frame equals ``hdrnet reconstruct``'s (same graph, scales and tiling).
 """
 
 from __future__ import annotations
@@ -19,24 +22,43 @@ import torch
 from lightning.pytorch.callbacks import BasePredictionWriter
 from torch.utils.data import DataLoader, Dataset
 
-from hdrnet.camera import get_response
-from hdrnet.inference import window_indices
+from hdrnet.cycle import window_indices
 
-__all__ = ["ClipWindows", "ClipPredictDataModule", "HDRPredictionWriter"]
+__all__ = ["ClipChunks", "ClipPredictDataModule", "HDRPredictionWriter", "chunk_runs"]
 
 
-class ClipWindows(Dataset):
-    """One window (N frames centred on the reference) per frame still to be written."""
+def chunk_runs(todo: Sequence[int], chunk_size: int) -> list[list[int]]:
+    """Split sorted frame indices into runs of consecutive indices of at most ``chunk_size``."""
+    if chunk_size < 1:
+        raise ValueError(f"chunk_size must be at least 1, got {chunk_size}")
+    runs: list[list[int]] = []
+    for n in todo:
+        if runs and n == runs[-1][-1] + 1 and len(runs[-1]) < chunk_size:
+            runs[-1].append(n)
+        else:
+            runs.append([n])
+    return runs
+
+
+class ClipChunks(Dataset):
+    """One chunk of frames still to be written per item.
+
+    An item: ``ldr`` (F, 3, H, W) codes of frames ``first`` .. ``first`` + F - 1, ``refs`` the
+    frames to reconstruct from them, ``exposures`` (T,) every frame's EV, ``length`` T, the
+    ``response`` spec, and per reference its ``target`` EXR path and ``source`` frame path.
+    """
 
     def __init__(self, input: str, output: str, exposures: Sequence[float] | None = None,
                  exposure_offset: int = 0, response: str = "srgb", num_exposures: int | None = None,
-                 overwrite: bool = False) -> None:
+                 overwrite: bool = False, chunk_size: int = 8) -> None:
+        from hdrnet.camera import get_response
         from hdrnet.io import LDRSequence
         from hdrnet.io.outputs import ExpectedFrame, plan_resume
 
         spec = ",".join(str(e) for e in exposures) if exposures is not None else None
         self.seq = LDRSequence(input, exposures=spec, exposure_offset=exposure_offset)
-        self.response = get_response(response)
+        get_response(response)  # a bad spec fails here, before any work
+        self.response = response
         self.k = num_exposures or len(set(self.seq.exposures))
         out = Path(output)
         self.targets = [out / f"{name}.exr" for name in self.seq.names]
@@ -44,22 +66,55 @@ class ClipWindows(Dataset):
         self.todo = plan_resume(self.targets, self.seq.size, [
             ExpectedFrame(i, float(ev), str(self.seq.paths[i]))
             for i, ev in enumerate(self.seq.exposures)], overwrite=overwrite).todo
+        self.chunks = chunk_runs(sorted(self.todo), chunk_size)
 
     def __len__(self) -> int:
-        return len(self.todo)
+        return len(self.chunks)
 
     def __getitem__(self, j: int) -> dict[str, Any]:
-        n = self.todo[j]
-        idx = window_indices(n, len(self.seq), self.k)
+        refs = self.chunks[j]
+        total = len(self.seq)
+        needed = [i for n in (refs[0], refs[-1]) for i in window_indices(n, total, self.k)]
+        first, last = min(needed + refs), max(needed + refs)
         ldr = torch.stack([torch.from_numpy(np.ascontiguousarray(self.seq[i])).permute(2, 0, 1)
-                           for i in idx]).float()
-        return {"ldr": ldr, "lin": self.response.inverse(ldr),
-                "ev": torch.tensor([self.seq.exposures[i] for i in idx], dtype=torch.float32),
-                "index": n, "target": str(self.targets[n]), "source": str(self.seq.paths[n])}
+                           for i in range(first, last + 1)]).float()
+        return {"ldr": ldr, "first": first, "length": total, "refs": torch.tensor(refs),
+                "exposures": torch.tensor([float(e) for e in self.seq.exposures]),
+                "response": self.response,
+                "target": [str(self.targets[n]) for n in refs],
+                "source": [str(self.seq.paths[n]) for n in refs]}
+
+
+def _unbatch(batch: dict) -> dict:
+    """The one chunk of a batch of one (the loader's batch_size is 1)."""
+    out = {}
+    for key, value in batch.items():
+        if torch.is_tensor(value):
+            out[key] = value[0]
+        elif key in ("target", "source"):  # lists of per-reference strings: [(s,), (s,), ...]
+            out[key] = [v[0] for v in value]
+        else:
+            out[key] = value[0]
+    return out
+
+
+def predict_chunk(reconstructor: Any, batch: dict) -> dict[str, Any]:
+    """Stream one chunk (a loader batch of one) -> ``hdr`` (R, 3, H, W) and per-reference
+    ``index``, ``ev``, ``target``, ``source``."""
+    chunk = _unbatch(batch)
+    first, length = int(chunk["first"]), int(chunk["length"])
+    refs = [int(n) for n in chunk["refs"]]
+    frames = chunk["ldr"]
+    evs = [float(e) for e in chunk["exposures"]]
+    hdrs = [hdr for _, hdr in reconstructor.stream(lambda i: frames[i - first], evs,
+                                                   chunk["response"], length=length,
+                                                   only=refs)]
+    return {"hdr": torch.stack(hdrs), "index": refs, "ev": [evs[n] for n in refs],
+            "target": chunk["target"], "source": chunk["source"]}
 
 
 class ClipPredictDataModule(L.LightningDataModule):
-    """Windows of a user's clip for ``trainer.predict``.
+    """Chunks of a user's clip for ``trainer.predict``.
 
     Args:
         input: folder of frames or a video file.
@@ -68,24 +123,30 @@ class ClipPredictDataModule(L.LightningDataModule):
         exposure_offset: position in the cycle of the first frame.
         response: camera response spec.
         overwrite: recompute frames already written.
-        batch_size, num_workers: loader settings.
+        chunk_size: frames per chunk (one loader item; the unit a device streams); larger
+            chunks recompute fewer flows at their ends and hold more frames in memory.
+        num_workers: loader processes.
     """
 
     def __init__(self, input: str, output: str, exposures: list[float] | None = None,
                  exposure_offset: int = 0, response: str = "srgb", overwrite: bool = False,
-                 batch_size: int = 1, num_workers: int = 0) -> None:
+                 chunk_size: int = 8, num_workers: int = 0) -> None:
         super().__init__()
+        if isinstance(chunk_size, bool) or not isinstance(chunk_size, int) or chunk_size < 1:
+            raise ValueError(f"data.chunk_size must be a positive number of frames, "
+                             f"got {chunk_size!r}")
         self.input, self.output = input, output
         self.exposures = exposures
         self.exposure_offset = exposure_offset
         self.response = response
         self.overwrite = overwrite
-        self.batch_size, self.num_workers = batch_size, num_workers
-        self.dataset: ClipWindows | None = None
+        self.chunk_size, self.num_workers = chunk_size, num_workers
+        self.dataset: ClipChunks | None = None
 
     def setup(self, stage: str) -> None:
-        self.dataset = ClipWindows(self.input, self.output, self.exposures, self.exposure_offset,
-                                   self.response, overwrite=self.overwrite)
+        self.dataset = ClipChunks(self.input, self.output, self.exposures, self.exposure_offset,
+                                  self.response, overwrite=self.overwrite,
+                                  chunk_size=self.chunk_size)
         self.exposures = sorted(set(self.dataset.seq.exposures))
         # every rank must list the frames to do before any rank writes one
         if self.trainer is not None:
@@ -93,7 +154,7 @@ class ClipPredictDataModule(L.LightningDataModule):
 
     def predict_dataloader(self) -> DataLoader:
         assert self.dataset is not None
-        return DataLoader(self.dataset, batch_size=self.batch_size, shuffle=False,
+        return DataLoader(self.dataset, batch_size=1, shuffle=False,
                           num_workers=self.num_workers)
 
 
@@ -109,10 +170,10 @@ class HDRPredictionWriter(BasePredictionWriter):
                            dataloader_idx: int = 0) -> None:
         from hdrnet.io import write_exr
 
-        for b in range(prediction["hdr"].shape[0]):
-            write_exr(batch["target"][b], prediction["hdr"][b].float().cpu(), half=self.half,
+        for r, hdr in enumerate(prediction["hdr"]):
+            write_exr(prediction["target"][r], hdr.float().cpu(), half=self.half,
                       compression=self.compression,
-                      attributes={"ev": float(batch["ev"][b, batch["ev"].shape[1] // 2]),
-                                  "frame_index": int(batch["index"][b]),
-                                  "source_file": str(batch["source"][b]),
+                      attributes={"ev": float(prediction["ev"][r]),
+                                  "frame_index": int(prediction["index"][r]),
+                                  "source_file": str(prediction["source"][r]),
                                   "hdr_units": "linear EV-0"})

@@ -47,18 +47,50 @@ def test_train_3exp_is_the_base_with_three_exposures(base, capsys):
             assert three["data"][key] == value, key
 
 
+def test_finetune_2exp_is_the_base_with_its_overrides(base, capsys):
+    fine = _resolved("finetune_2exp.yaml", capsys)
+    assert fine["model"]["weights"] == "default"
+    assert fine["model"]["net"]["init_args"]["unseen_fill"] is True
+    assert fine["model"]["loss"]["init_args"]["hdr_linear"] == pytest.approx(1.0)
+    assert fine["model"]["optimizer"]["init_args"]["lr"] == pytest.approx(2e-4)
+    assert fine["model"]["scheduler"]["init_args"]["T_max"] == 1500
+    assert fine["data"]["photo_probability"] == pytest.approx(0.6)
+    assert fine["data"]["max_motion"] == pytest.approx(40.0)
+    assert fine["data"]["crop_size"] == 160
+    assert fine["trainer"]["callbacks"][0]["class_path"].endswith("AtomicModelCheckpoint")
+    for key in ("ec_grad", "ec_motion", "et", "flow", "missing"):
+        assert fine["model"]["loss"]["init_args"][key] == pytest.approx(
+            base["model"]["loss"]["init_args"][key])
+    assert fine["data"]["exposures"] == base["data"]["exposures"]
+
+
 def test_finetune_3exp_overrides_steps_rate_and_weights(base, capsys):
+    two = _resolved("finetune_2exp.yaml", capsys)
     fine = _resolved("finetune_3exp.yaml", capsys)
-    assert fine["trainer"]["max_steps"] == 100
+    assert fine["trainer"]["max_steps"] == 400
     assert fine["trainer"]["val_check_interval"] == 100
     assert fine["trainer"]["callbacks"][0]["init_args"]["every_n_train_steps"] == 50
     assert fine["trainer"]["callbacks"][0]["init_args"]["dirpath"] == "checkpoints/finetune_3exp"
     assert fine["model"]["optimizer"]["init_args"]["lr"] == pytest.approx(3e-4)
     assert fine["model"]["optimizer"]["init_args"]["weight_decay"] == pytest.approx(
         base["model"]["optimizer"]["init_args"]["weight_decay"])
-    assert fine["model"]["scheduler"]["init_args"]["T_max"] == 100
-    assert fine["model"]["transfer_weights"] == "hdrnet/weights/hdrnet_2exp.pt"
-    assert fine["data"]["val_samples"] == 32
+    assert fine["model"]["scheduler"]["init_args"]["T_max"] == 400
+    # the shipped 2-exposure model by name, not a repo-relative path; no 3-exposure weights
+    assert fine["model"]["transfer_weights"] == "shipped:2"
+    assert fine["model"]["weights"] is None
     assert fine["data"]["exposures"] == [-2.0, 0.0, 2.0]
-    assert fine["data"]["crop_size"] == base["data"]["crop_size"]
+    # the data and loss are the 2-exposure fine-tune's
+    for key in ("crop_size", "photo_probability", "max_motion", "val_samples"):
+        assert fine["data"][key] == two["data"][key], key
+    assert fine["model"]["loss"] == two["model"]["loss"]
     assert fine["trainer"]["gradient_clip_val"] == base["trainer"]["gradient_clip_val"]
+
+
+def test_shipped_weights_specs():
+    from hdrnet.module import weights_source
+
+    assert weights_source("default", 3) == (None, 3)
+    assert weights_source("shipped:2", 3) == (None, 2)
+    assert weights_source("runs/x.ckpt", 2) == ("runs/x.ckpt", 2)
+    with pytest.raises(ValueError, match="shipped:2 and shipped:3"):
+        weights_source("shipped:4", 2)

@@ -23,6 +23,7 @@ from hdrnet.evaluation import (
 )
 from hdrnet.evaluation.pu21 import PU21_PARAMS
 from hdrnet.evaluation.results import format_summary, read_results, write_results
+from hdrnet.models.inputs import Frames
 
 pytestmark = pytest.mark.usefixtures("one_thread")
 
@@ -214,8 +215,8 @@ def test_oracle_prediction_scores_high_so_units_are_exact(dhv_root, weights, tmp
     c = 1
 
     def oracle(_m, inputs, out):
-        ldr, ev, lin = inputs
-        return {**out, "hdr": lin[:, c] * torch.exp2(-ev[:, c]).view(-1, 1, 1, 1)}
+        frames = inputs[0]
+        return {**out, "hdr": frames.lin[:, c] * torch.exp2(-frames.ev[:, c]).view(-1, 1, 1, 1)}
 
     net.register_forward_hook(oracle)
     trainer = L.Trainer(accelerator="cpu", logger=False, enable_progress_bar=False,
@@ -284,8 +285,8 @@ def test_network_depends_on_ev_differences_only():
     ldr = torch.rand(1, 3, 3, 48, 48, generator=g)
     ev = torch.tensor([[0.0, -3.0, 0.0]])
     with torch.no_grad():
-        a = net(ldr, ev, ldr**2.2)["hdr"]
-        b = net(ldr, ev + 3.0, ldr**2.2)["hdr"]
+        a = net(Frames(ldr, ldr**2.2, ev))["hdr"]
+        b = net(Frames(ldr, ldr**2.2, ev + 3.0))["hdr"]
     torch.testing.assert_close(b, a * 2.0**-3, rtol=1e-5, atol=1e-7)
 
 

@@ -9,7 +9,7 @@ import sys
 import numpy as np
 import pytest
 import torch
-from conftest import make_clip, tiny_net
+from conftest import TINY, make_clip, tiny_net
 
 from hdrnet.cli.reconstruct import main as reconstruct
 from hdrnet.inference import (
@@ -21,6 +21,7 @@ from hdrnet.inference import (
     window_indices,
 )
 from hdrnet.io import read_exr
+from hdrnet.models import HDRNet
 
 
 def test_window_indices_use_the_side_they_have():
@@ -68,10 +69,23 @@ def test_stream_computes_each_flow_once(monkeypatch):
     # filled), each computed once
     assert len(pairs) == 10
     assert sorted(a for a, b in pairs if a == b) == [-2.0] * 3
-    rec.net.unseen_fill = False
+    rec = Reconstructor(HDRNet(**TINY, unseen_fill=False))
+    orig_pair = rec.net.pair_flows
+    monkeypatch.setattr(rec.net, "pair_flows", recording)
     pairs.clear()
     list(rec.stream(frames, [-2.0, 1.0] * 4))
     assert len(pairs) == 7 and all(a != b for a, b in pairs)
+
+
+def test_reconstructor_leaves_the_callers_network_alone():
+    net = tiny_net()
+    before = {k: (v.clone(), v.stride()) for k, v in net.state_dict().items()}
+    rec = Reconstructor(net, scale=2)
+    rec.reconstruct(torch.rand(3, 40, 40, 3), [-2.0, 1.0, -2.0])
+    assert rec.net is not net
+    assert net.flow_scale == 1 and net.refine.scale == net.merge.scale == 2
+    for k, v in net.state_dict().items():  # values and memory layout (no channels-last)
+        assert torch.equal(v, before[k][0]) and v.stride() == before[k][1], k
 
 
 def test_auto_scale_keeps_small_frames_native():

@@ -8,6 +8,7 @@ from conftest import TINY, tiny_net
 
 from hdrnet.losses import HDRLoss
 from hdrnet.models import HDRNet, backward_warp, correlation, occlusion_mask, resize_flow
+from hdrnet.models.inputs import Ablation, Flows, Frames, Scales
 from hdrnet.models.occlusion import fb_inconsistency, fill_occlusions, out_of_frame
 
 
@@ -24,7 +25,7 @@ def _window(k: int, b: int = 2, h: int = 45, w: int = 70, seed: int = 0):
 def test_output_shapes_odd_sizes(k):
     net = HDRNet(num_exposures=k, **TINY)
     ldr, ev, lin = _window(k)
-    out = net(ldr, ev, lin, flow_levels=True)
+    out = net(Frames(ldr, lin, ev), flow_levels=True)
     assert out["hdr"].shape == (2, 3, 45, 70)
     assert out["missing"].shape == (2, k - 1, 3, 45, 70)
     assert out["warped"].shape == (2, k - 1, 2, 3, 45, 70)
@@ -37,10 +38,10 @@ def test_wrong_frame_count_and_small_frames_refused():
     net = HDRNet(num_exposures=2, **TINY)
     ldr, ev, lin = _window(3)
     with pytest.raises(ValueError, match="3 frames for 2 exposures"):
-        net(ldr, ev, lin)
+        net(Frames(ldr, lin, ev))
     ldr, ev, lin = _window(2, h=20, w=40)
     with pytest.raises(ValueError, match="at least 32"):
-        net(ldr, ev, lin)
+        net(Frames(ldr, lin, ev))
 
 
 def test_zero_flow_warps_to_input():
@@ -134,7 +135,7 @@ def test_hdr_loss_gradient_reaches_flow_weights():
     # gradient for exactly the first step
     net = tiny_net().train()
     batch = _batch()
-    out = net(batch["ldr"], batch["ev"], batch["lin"])
+    out = net(Frames.of(batch))
     loss = HDRLoss(hdr=1.0, missing=0, ec_grad=0, ec_motion=0, et=0, flow=0)
     loss(out, batch, net)["loss"].backward()
     for name in ("features.dark.layers.0.0.weight", "features.bright.layers.0.0.weight",
@@ -143,16 +144,60 @@ def test_hdr_loss_gradient_reaches_flow_weights():
         assert grad is not None and grad.abs().sum() > 0, name
 
 
-def test_ablation_switches_change_the_output():
+def test_ablations_change_the_output_and_leave_the_network_alone():
     net = HDRNet(**TINY)
     for p in net.parameters():
         torch.nn.init.normal_(p, std=0.05)
     batch = _batch()
+    before = {k: v.clone() for k, v in net.state_dict().items()}
+    config = dict(net.config)
     with torch.no_grad():
-        full = net(batch["ldr"], batch["ev"], batch["lin"])["hdr"]
-        net.refinement = False
-        prior = net(batch["ldr"], batch["ev"], batch["lin"])["hdr"]
-    assert not torch.allclose(full, prior)
+        full = net(Frames.of(batch))["hdr"]
+        for ablation in (Ablation(refinement=False), Ablation(learned_merge=False),
+                         Ablation(occlusion_fixing=False)):
+            assert not torch.allclose(full, net(Frames.of(batch), ablation=ablation)["hdr"])
+        coarse = net(Frames.of(batch), scales=Scales(2, 2))["hdr"]
+        assert coarse.shape == full.shape and not torch.allclose(full, coarse)
+        # nothing of the network changed: the same call gives the same output
+        torch.testing.assert_close(net(Frames.of(batch))["hdr"], full, rtol=0, atol=0)
+    assert net.config == config and net.flow_scale == 1 and net.refine.scale == 2
+    assert all(torch.equal(v, before[k]) for k, v in net.state_dict().items())
+
+
+def test_a_configured_off_part_stays_off():
+    """An Ablation switches parts off, never on: a network built without occlusion fixing
+    gives the same output with the default Ablation() (all parts on)."""
+    net = HDRNet(**TINY, occlusion_fixing=False)
+    batch = _batch()
+    with torch.no_grad():
+        a = net(Frames.of(batch))["hdr"]
+        b = net(Frames.of(batch), ablation=Ablation(occlusion_fixing=True))["hdr"]
+        c = net(Frames.of(batch), ablation=Ablation(occlusion_fixing=False))["hdr"]
+    torch.testing.assert_close(a, b, rtol=0, atol=0)
+    torch.testing.assert_close(a, c, rtol=0, atol=0)
+
+
+def test_given_flows_equal_the_computed_ones():
+    """forward(frames, flows) with the flows forward computes itself gives its output: the
+    streaming reconstructor's path and the batch path are one graph."""
+    net = HDRNet(**TINY)
+    for p in net.parameters():
+        torch.nn.init.normal_(p, std=0.05)
+    frames = Frames.of(_batch())
+    with torch.no_grad():
+        flows, _ = net.window_flows(frames)
+        own = net(frames)
+        given = net(frames, flows)
+        # per-frame tuples, as the stream passes them, give the same result
+        per_frame = Frames(tuple(frames.ldr.unbind(1)), tuple(frames.lin.unbind(1)), frames.ev)
+        split = Flows(tuple(flows.ref_to.unbind(1)), tuple(flows.to_ref.unbind(1)),
+                      flows.between)
+        tupled = net(per_frame, split)["hdr"]
+    for key in ("hdr", "missing", "flow_ref_to"):
+        torch.testing.assert_close(own[key], given[key], rtol=0, atol=0)
+    torch.testing.assert_close(own["hdr"], tupled, rtol=0, atol=0)
+    with pytest.raises(ValueError, match="flow_levels"):
+        net(frames, flows, flow_levels=True)
 
 
 def test_tiny_overfit():
@@ -173,7 +218,7 @@ def test_tiny_overfit():
     opt = torch.optim.Adam(net.parameters(), lr=3e-3)
     losses = []
     for _ in range(40):
-        out = net(batch["ldr"], batch["ev"], batch["lin"])
+        out = net(Frames.of(batch))
         loss = loss_fn(out, batch, net)["loss"]
         opt.zero_grad()
         loss.backward()
@@ -208,7 +253,7 @@ def test_ec_motion_moves_l_not_the_flow_cnn():
     for p in [*net.refine.parameters(), *net.merge.parameters()]:
         torch.nn.init.normal_(p, std=0.05)
     batch = _batch()
-    out = net(batch["ldr"], batch["ev"], batch["lin"])
+    out = net(Frames.of(batch))
     loss = HDRLoss(hdr=0, missing=0, ec_grad=0, ec_motion=1.0, et=0, flow=0)
     loss(out, batch, net)["loss"].backward()
     refine_grad = sum(p.grad.abs().sum() for p in net.refine.parameters() if p.grad is not None)
@@ -216,9 +261,8 @@ def test_ec_motion_moves_l_not_the_flow_cnn():
     # with the main forward's flows detached, nothing reaches the flow CNN at all
     net.zero_grad()
     with torch.no_grad():
-        flows = net(batch["ldr"], batch["ev"], batch["lin"])
-    out = net.reconstruct(batch["ldr"], batch["ev"], batch["lin"], flows["flow_ref_to"],
-                          flows["flow_to_ref"])
+        flows, _ = net.window_flows(Frames.of(batch))
+    out = net(Frames.of(batch), flows)
     loss(out, batch, net)["loss"].backward()
     assert all(p.grad is None or p.grad.abs().sum() == 0 for p in net.flow_net.parameters())
     assert sum(p.grad.abs().sum() for p in net.refine.parameters() if p.grad is not None) > 0

@@ -7,7 +7,8 @@ from conftest import tiny_net
 
 from hdrnet.camera import get_response
 from hdrnet.inference import AUTO_TILE_PIXELS, Reconstructor
-from hdrnet.tiling import alignment, context_margin, reconstruct_tiled, tile_boxes
+from hdrnet.models.inputs import Flows, Frames, Scales
+from hdrnet.models.tiling import alignment, context_margin, reconstruct_tiled, tile_boxes
 
 #: tiled vs untiled, relative to max(|HDR|, 0.01): float rounding of different-size
 #: convolutions only (the margins cover the receptive field and the motion); the shipped model
@@ -33,7 +34,7 @@ def _window(h, w, seed=0, motion=6.0):
     gain = motion / max(float(f01.abs().max()), float(f21.abs().max()), 1e-6)
     fr = torch.stack([f01 * gain, z, f21 * gain], 1)
     ft = torch.stack([f10 * gain, z, f12 * gain], 1)
-    return net, ldr, ev, lin, fr, ft
+    return net, Frames(ldr, lin, ev), Flows(fr, ft)
 
 
 def _rel(a, b):
@@ -42,11 +43,11 @@ def _rel(a, b):
 
 @pytest.mark.parametrize("size,tile", [((120, 200), 48), ((97, 131), 40)])
 def test_tiled_equals_untiled(size, tile, one_thread):
-    net, ldr, ev, lin, fr, ft = _window(*size, motion=12.0)
+    net, frames, flows = _window(*size, motion=12.0)
     with torch.inference_mode():
-        full = net.reconstruct(ldr, ev, lin, fr, ft)["hdr"]
-        tiled = reconstruct_tiled(net, ldr, ev, lin, fr, ft, tile)
-        bare = reconstruct_tiled(net, ldr, ev, lin, fr, ft, tile, margin=0)
+        full = net(frames, flows)["hdr"]
+        tiled = net(frames, flows, tile=tile)["hdr"]
+        bare = reconstruct_tiled(net, frames, flows, tile, margin=0)
     assert tiled.shape == full.shape
     assert _rel(tiled, full) <= TILE_TOLERANCE
     # the margins matter: without context the tile edges differ (seams)
@@ -56,14 +57,14 @@ def test_tiled_equals_untiled(size, tile, one_thread):
 def test_motion_margin_is_needed(monkeypatch, one_thread):
     import math
 
-    import hdrnet.tiling as tiling
+    import hdrnet.models.tiling as tiling
 
-    net, ldr, ev, lin, fr, ft = _window(96, 160, seed=1, motion=30.0)
+    net, frames, flows = _window(96, 160, seed=1, motion=30.0)
     with torch.inference_mode():
-        full = net.reconstruct(ldr, ev, lin, fr, ft)["hdr"]
-        with_motion = reconstruct_tiled(net, ldr, ev, lin, fr, ft, 40, margin=8)
-        monkeypatch.setattr(tiling, "WARP_SUPPORT", -math.ceil(float(fr.abs().max())))
-        without = reconstruct_tiled(net, ldr, ev, lin, fr, ft, 40, margin=8)
+        full = net(frames, flows)["hdr"]
+        with_motion = reconstruct_tiled(net, frames, flows, 40, margin=8)
+        monkeypatch.setattr(tiling, "WARP_SUPPORT", -math.ceil(float(flows.ref_to.abs().max())))
+        without = reconstruct_tiled(net, frames, flows, 40, margin=8)
     # warps that read past a crop without the motion margin go wrong by far more
     assert _rel(without, full) > 10 * _rel(with_motion, full)
 
@@ -81,25 +82,24 @@ def test_margins_follow_the_head_scale():
     net = tiny_net(2)
     assert alignment(net) == net.refine.scale * 4
     m = context_margin(net)
-    net.refine.scale = net.merge.scale = 8
-    assert context_margin(net) == 4 * m and alignment(net) == 32
+    assert context_margin(net, Scales(1, 4)) == 4 * m and alignment(net, Scales(1, 4)) == 32
 
 
 def test_reconstructor_tiles_large_frames(monkeypatch, one_thread):
-    import hdrnet.inference as inference
+    import hdrnet.models.tiling as tiling
 
     calls = []
-    orig = inference.reconstruct_tiled
+    orig = tiling.reconstruct_tiled
 
-    def spy(*args, **kwargs):
-        calls.append(args[-1] if len(args) > 6 else kwargs.get("tile"))
-        return orig(*args, **kwargs)
+    def spy(net, frames, flows, tile, **kwargs):
+        calls.append(tile)
+        return orig(net, frames, flows, tile, **kwargs)
 
-    monkeypatch.setattr(inference, "reconstruct_tiled", spy)
+    monkeypatch.setattr(tiling, "reconstruct_tiled", spy)
     frames = torch.rand(3, 64, 96, 3)
     untiled = Reconstructor(tiny_net()).reconstruct(frames, [-2.0, 1.0, -2.0])
     tiled = Reconstructor(tiny_net(), tile=40).reconstruct(frames, [-2.0, 1.0, -2.0])
-    assert calls == [None] * 3 + [40] * 3
+    assert calls == [40] * 3  # untiled frames never enter the tiler
     assert _rel(tiled, untiled) <= TILE_TOLERANCE
     assert Reconstructor(tiny_net())._tile(2160, 3840) is not None
     assert 2160 * 3840 > AUTO_TILE_PIXELS >= 1080 * 1920

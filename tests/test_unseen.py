@@ -10,6 +10,7 @@ from hdrnet.data.datasets import SyntheticHDRVideoDataset
 from hdrnet.data.photos import photo_albedos, random_photo_albedo
 from hdrnet.data.synthetic import SceneConfig
 from hdrnet.losses import HDRLoss
+from hdrnet.models.inputs import Ablation, Frames
 from hdrnet.models.network import HDRNet
 from hdrnet.models.unseen import (
     CLIP_LO,
@@ -52,12 +53,10 @@ def test_fill_changes_only_clipped_regions_of_a_bright_reference() -> None:
     ds = SyntheticHDRVideoDataset(2, size=64, exposures=(-2.0, 1.0), seed=3)
     for i in range(2):  # phase 0: dark reference, phase 1: bright reference
         s = ds[i]
-        args = (s["ldr"][None], s["ev"][None], s["lin"][None])
+        frames = Frames(s["ldr"][None], s["lin"][None], s["ev"][None])
         with torch.no_grad():
-            on = net(*args)
-            net.unseen_fill = False
-            off = net(*args)
-            net.unseen_fill = True
+            on = net(frames)
+            off = net(frames, ablation=Ablation(unseen_fill=False))
         bright_ref = bool(s["ev"][1] > s["ev"].min())
         changed = (on["flow_ref_to"] - off["flow_ref_to"]).abs().amax(2)[0, 0]  # [H, W]
         if not bright_ref:  # neighbours brighter: no fill at all
@@ -75,7 +74,7 @@ def test_fill_changes_only_clipped_regions_of_a_bright_reference() -> None:
 def test_fill_is_differentiable() -> None:
     net = HDRNet(2)
     s = SyntheticHDRVideoDataset(1, size=64, seed=4)[0]
-    out = net(s["ldr"][None], s["ev"][None], s["lin"][None].requires_grad_())
+    out = net(Frames(s["ldr"][None], s["lin"][None].requires_grad_(), s["ev"][None]))
     out["hdr"].mean().backward()
     assert all(p.grad is not None for p in net.flow_net.parameters() if p.requires_grad)
 
@@ -108,7 +107,7 @@ def test_linear_term_counts_highlight_errors() -> None:
     batch = {k: v[None] for k, v in s.items()}
     net = HDRNet(2)
     with torch.no_grad():
-        out = net(batch["ldr"], batch["ev"], batch["lin"])
+        out = net(Frames.of(batch))
     off, on = HDRLoss(hdr_linear=0.0)(out, batch, net), HDRLoss(hdr_linear=1.0)(out, batch, net)
     assert "hdr_linear" not in off and float(on["hdr_linear"]) > 0
     torch.testing.assert_close(on["loss"] - off["loss"], on["hdr_linear"])

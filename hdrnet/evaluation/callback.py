@@ -11,7 +11,6 @@ of ``results.csv``; per scene a picture row under ``<output>/grid/``; at the end
 
 from __future__ import annotations
 
-import contextlib
 import math
 from pathlib import Path
 from typing import Any
@@ -41,24 +40,20 @@ class EvaluationWriter(Callback):
         replace_well_exposed: also report the metrics of the prediction replaced by the
             linearised reference where that is well exposed (``*_replaced`` columns).
         temporal: compute the temporal-stability columns.
-        auto_scale: run the network at :func:`hdrnet.inference.auto_scale`'s resolution, as
-            ``hdrnet reconstruct`` does (large frames run flow and heads at reduced size).
         resume: skip the scenes already in ``results.csv``; False starts it afresh.
     """
 
     def __init__(self, output: str = "eval_out", replace_well_exposed: bool = False,
-                 temporal: bool = True, auto_scale: bool = True, resume: bool = True) -> None:
+                 temporal: bool = True, resume: bool = True) -> None:
         super().__init__()
         self.output = Path(output)
         self.replace = bool(replace_well_exposed)
         self.temporal = bool(temporal)
-        self.auto_scale = bool(auto_scale)
         self.resume = bool(resume)
         self.rows: list[dict] = []
         self._pending: list[dict] = []
         self._captured: dict[str, Tensor] = {}
         self._hook: Any = None
-        self._scale = contextlib.ExitStack()
         self._prev: tuple[str, int, Tensor, Tensor] | None = None
 
     # ------------------------------------------------------------------ set-up
@@ -83,19 +78,9 @@ class EvaluationWriter(Callback):
 
         self._hook = pl_module.net.register_forward_hook(keep)
 
-    def on_test_batch_start(self, trainer: L.Trainer, pl_module: L.LightningModule, batch: Any,
-                            batch_idx: int, dataloader_idx: int = 0) -> None:
-        if self.auto_scale:
-            from hdrnet.inference import auto_scale, scaled
-
-            net = pl_module.net
-            h, w = batch["ldr"].shape[-2:]
-            self._scale.enter_context(scaled(net, *auto_scale(net, h, w)))
-
     # ------------------------------------------------------------------ per batch
     def on_test_batch_end(self, trainer: L.Trainer, pl_module: L.LightningModule, outputs: Any,
                           batch: Any, batch_idx: int, dataloader_idx: int = 0) -> None:
-        self._scale.close()
         pred_ev0 = self._captured.pop("hdr").float().cpu()
         c = batch["ev"].shape[1] // 2
         for b in range(pred_ev0.shape[0]):

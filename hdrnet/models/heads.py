@@ -76,9 +76,11 @@ class RefineHead(nn.Module):
         self.net = HeadUNet(self.num_inputs, 3 + 3, channels)
 
     def forward(self, ref_matched: Tensor, warp_a: Tensor, warp_b: Tensor, occ_a: Tensor,
-                occ_b: Tensor, ev_gap: Tensor, learned: bool = True) -> Tensor:
+                occ_b: Tensor, ev_gap: Tensor, learned: bool = True,
+                scale: int | None = None) -> Tensor:
         """All images (B, C, H, W) in canonical codes; masks (B, 1, H, W); ev_gap (B,) = EV of
-        the missing exposure minus the reference's. ``learned=False`` uses the prior alone.
+        the missing exposure minus the reference's. ``learned=False`` uses the prior alone;
+        ``scale`` overrides the head's resolution divisor for this call.
 
         Returns:
             L, (B, 3, H, W) canonical codes in [0, 1].
@@ -94,8 +96,9 @@ class RefineHead(nn.Module):
         size = ref_matched.shape[-2:]
         x = torch.cat([ref_matched, warp_a, warp_b, occ_a, occ_b,
                        ev_gap.view(-1, 1, 1, 1).expand_as(occ_a) / 4.0], 1)
-        x, _ = pad_to_multiple(x, self.scale)
-        out = crop_to(upsample_to(self.net(downsample(x, self.scale)), x.shape[-2:]), size)
+        scale = self.scale if scale is None else int(scale)
+        x, _ = pad_to_multiple(x, scale)
+        out = crop_to(upsample_to(self.net(downsample(x, scale)), x.shape[-2:]), size)
         logits, residual = out[:, :3], out[:, 3:]
         blended = _blend(prior + logits, candidates)
         return (blended + REFINE_RESIDUAL * torch.tanh(residual)).clamp(0.0, 1.0)
@@ -120,13 +123,14 @@ class MergeHead(nn.Module):
         self.net = HeadUNet(3 + 6 * k, self.num_candidates + 3, channels)
 
     def forward(self, hdrs: Tensor, prior: Tensor, features: Tensor,
-                learned: bool = True) -> Tensor:
+                learned: bool = True, scale: int | None = None) -> Tensor:
         """
         Args:
             hdrs: (B, M, 3, H, W) linear HDR candidates.
             prior: (B, M, H, W) prior weights in [0, 1].
             features: (B, F, H, W) inputs of the head.
             learned: False uses the prior alone (a classical weighted merge).
+            scale: the head's resolution divisor for this call (default its own).
 
         Returns:
             (B, 3, H, W) HDR, >= 0.
@@ -135,7 +139,8 @@ class MergeHead(nn.Module):
         if not learned:
             return _blend(logits, hdrs)
         size = features.shape[-2:]
-        x, _ = pad_to_multiple(features, self.scale)
-        out = crop_to(upsample_to(self.net(downsample(x, self.scale)), x.shape[-2:]), size)
+        scale = self.scale if scale is None else int(scale)
+        x, _ = pad_to_multiple(features, scale)
+        out = crop_to(upsample_to(self.net(downsample(x, scale)), x.shape[-2:]), size)
         merged = _blend(logits + out[:, : self.num_candidates], hdrs)
         return merged * torch.exp(MERGE_RESIDUAL * torch.tanh(out[:, self.num_candidates:]))

@@ -17,14 +17,16 @@ import torch
 from torch import Tensor, nn
 
 from hdrnet.camera import GammaResponse, hat_weight
+from hdrnet.cycle import frames_per_sample, group_offsets
 from hdrnet.models.flow_net import MultiExposureFlowNet
 from hdrnet.models.heads import MergeHead, RefineHead
+from hdrnet.models.inputs import Ablation, Flows, Frames, Scales
 from hdrnet.models.layers import crop_to, downsample, pad_to_multiple
 from hdrnet.models.occlusion import fill_occlusions, occlusion_mask
 from hdrnet.models.unseen import fill_unseen, unseen_fields
 from hdrnet.models.warp import backward_warp, resize_flow
 
-__all__ = ["HDRNet", "CANONICAL", "group_offsets"]
+__all__ = ["HDRNet", "CANONICAL", "group_offsets", "Frames", "Flows", "Scales", "Ablation"]
 
 #: the fixed curve of the heads' canonical codes
 CANONICAL = GammaResponse(2.2)
@@ -32,13 +34,11 @@ CANONICAL = GammaResponse(2.2)
 #: saturated the darkest one (which clips highest) wins; it falls by 2^-4 per stop brighter
 DARK_TIE_BREAK = 1e-3
 DARK_TIE_SHARPNESS = 4.0
+#: run as trained, every part on
+NATIVE = Scales()
+FULL = Ablation()
 #: smallest frame side the graph accepts
 MIN_SIZE = 32
-
-
-def group_offsets(num_exposures: int) -> list[tuple[int, int]]:
-    """Offsets (from the reference) of the two neighbours of each missing exposure d=1..K-1."""
-    return [(-d, num_exposures - d) for d in range(1, num_exposures)]
 
 
 class HDRNet(nn.Module):
@@ -54,17 +54,21 @@ class HDRNet(nn.Module):
             (see :class:`MultiExposureFlowNet`).
         head_scale, head_channels: refinement and merge heads' resolution (1/head_scale) and
             U-Net widths.
-        occlusion_fixing: fill occluded warps from the other neighbour (switchable at run time).
+        occlusion_fixing: fill occluded warps from the other neighbour.
         unseen_fill: where the reference is clipped after exposure matching (its flows are
             guesses there), take its flows from the flow between the two same-exposure
-            neighbours of each missing exposure (:mod:`hdrnet.models.unseen`; switchable).
+            neighbours of each missing exposure (:mod:`hdrnet.models.unseen`).
         refinement: use the learned refinement head; False reconstructs the missing exposure
-            with its prior alone (visibility-weighted warps), for ablations (switchable; the
-            merge head has its own run-time switch, ``learned_merge``).
+            with its prior alone (visibility-weighted warps).
+
+    These three are the network's configuration (saved with its weights); a call switches
+    parts off for itself with ``forward(..., ablation=Ablation(...))``, including the learned
+    merge, and runs at coarser resolution with ``scales=Scales(...)``. No call changes the
+    network.
 
     Shape:
-        forward(ldr (B, N, 3, H, W) codes, ev (B, N), lin (B, N, 3, H, W) linear) -> dict with
-        ``hdr`` (B, 3, H, W) in EV-0 units and the intermediate results.
+        forward(Frames(ldr (B, N, 3, H, W) codes, lin (B, N, 3, H, W) linear, ev (B, N)))
+        -> dict with ``hdr`` (B, 3, H, W) in EV-0 units and the intermediate results.
     """
 
     def __init__(
@@ -105,8 +109,6 @@ class HDRNet(nn.Module):
         self.occlusion_fixing = occlusion_fixing
         self.refinement = refinement
         self.unseen_fill = unseen_fill
-        #: run-time switch: False merges with the prior alone (classical hat-weighted merge)
-        self.learned_merge = True
         self.flow_net = MultiExposureFlowNet(tuple(feature_channels), tuple(fusion_channels),
                                              max_displacement)
         self.refine = RefineHead(head_scale, tuple(head_channels))
@@ -115,12 +117,8 @@ class HDRNet(nn.Module):
     # ------------------------------------------------------------------ properties
     @property
     def frames_per_sample(self) -> int:
-        return 2 * self.num_exposures - 1
+        return frames_per_sample(self.num_exposures)
 
-    @property
-    def stride(self) -> int:
-        """Frames are padded internally to multiples of this."""
-        return self.flow_net.stride * self.flow_scale
 
     # ------------------------------------------------------------------ flow
     def flow_inputs(self, lin_a: Tensor, ev_a: Tensor, ldr_a: Tensor, lin_b: Tensor,
@@ -140,11 +138,14 @@ class HDRNet(nn.Module):
         return img_a, img_b, a_is_dark
 
     def pair_flows(self, lin_a: Tensor, ev_a: Tensor, ldr_a: Tensor, lin_b: Tensor, ev_b: Tensor,
-                   ldr_b: Tensor, levels: bool = False) -> tuple[Tensor, Tensor, list[Tensor]]:
+                   ldr_b: Tensor, *, flow_scale: int | None = None, levels: bool = False
+                   ) -> tuple[Tensor, Tensor, list[Tensor]]:
         """Flows a->b and b->a of a pair of frames, in one batched pass.
 
         Args:
             lin_*, ldr_*: (B, 3, H, W) linear values and codes; ev_*: (B,).
+            flow_scale: the flow CNN runs at 1/flow_scale of the frame (default: the
+                network's own ``flow_scale``).
             levels: also return every pyramid level upsampled to full resolution (for the
                 multi-scale flow loss).
 
@@ -152,11 +153,13 @@ class HDRNet(nn.Module):
             flow_ab, flow_ba (B, 2, H, W) in pixels; the levels [(2B, 2, H, W)] coarsest first,
             a->b in the first B rows, b->a in the rest (empty unless ``levels``).
         """
+        flow_scale = self.flow_scale if flow_scale is None else int(flow_scale)
         size = lin_a.shape[-2:]
         img_a, img_b, a_is_dark = self.flow_inputs(lin_a, ev_a, ldr_a, lin_b, ev_b, ldr_b)
-        imgs, _ = pad_to_multiple(torch.cat([img_a, img_b], 0), self.stride)  # [2B, 3, Hp, Wp]
+        stride = self.flow_net.stride * flow_scale
+        imgs, _ = pad_to_multiple(torch.cat([img_a, img_b], 0), stride)  # [2B, 3, Hp, Wp]
         padded = imgs.shape[-2:]
-        small = downsample(imgs, self.flow_scale)
+        small = downsample(imgs, flow_scale)
         feats = self.flow_net.encode(small, torch.cat([a_is_dark, ~a_is_dark]))
         b = lin_a.shape[0]
         swapped = [torch.cat([f[b:], f[:b]], 0) for f in feats]
@@ -165,18 +168,58 @@ class HDRNet(nn.Module):
         full = [crop_to(resize_flow(p, padded), size) for p in pyramid] if levels else []
         return flow[:b], flow[b:], full
 
+    def fills_unseen(self, ablation: Ablation = FULL) -> bool:
+        """Whether the unseen fill runs (configured and not switched off)."""
+        return self.unseen_fill and ablation.unseen_fill
+
     # ------------------------------------------------------------------ graph
-    def forward(self, ldr: Tensor, ev: Tensor, lin: Tensor, flow_levels: bool = False
+    def forward(self, frames: Frames, flows: Flows | None = None, *, scales: Scales = NATIVE,
+                ablation: Ablation = FULL, tile: int | None = None, flow_levels: bool = False
                 ) -> dict[str, Tensor | list[Tensor]]:
         """Reconstruct the HDR frame of the reference (window centre).
 
         Args:
-            ldr: (B, N, 3, H, W) codes in [0, 1], N = 2K - 1.
-            ev: (B, N) EVs.
-            lin: (B, N, 3, H, W) linearised codes (the camera response's inverse).
+            frames: the window (:class:`Frames`; N = 2K - 1 frames).
+            flows: its flows, if already computed (a streaming reconstructor caches them);
+                None computes them here in one batched pass of the flow CNN.
+            scales: resolution multipliers of the flow CNN and the heads (:class:`Scales`).
+            ablation: which parts run (:class:`Ablation`).
+            tile: warps, refinement and merge run on tiles of at most this side plus margins
+                (:mod:`hdrnet.models.tiling`), so memory is bounded by the tile; then only
+                ``hdr`` is returned. None: the whole frame at once.
             flow_levels: also return the flow pyramid (full resolution) for the flow loss.
+
+        Returns:
+            dict with ``hdr`` (B, 3, H, W) in EV-0 units and the intermediate results of
+            :meth:`reconstruct`.
         """
-        self.check_inputs(ldr, ev, lin)
+        levels: dict[str, list[Tensor]] = {}
+        if flows is None:
+            frames = frames.stacked()
+            self.check_inputs(frames)
+            flows, levels = self.window_flows(frames, scales, ablation, flow_levels)
+        elif flow_levels:
+            raise ValueError("flow_levels needs the flows computed here (flows=None)")
+        if tile is not None:
+            from hdrnet.models.tiling import reconstruct_tiled
+
+            return {"hdr": reconstruct_tiled(self, frames, flows, tile, scales=scales,
+                                             ablation=ablation)}
+        out = self.reconstruct(frames.stacked(), flows.stacked(), scales=scales,
+                               ablation=ablation)
+        return {**out, **levels}
+
+    def window_flows(self, frames: Frames, scales: Scales = NATIVE, ablation: Ablation = FULL,
+                     levels: bool = False) -> tuple[Flows, dict[str, list[Tensor]]]:
+        """All flows of a stacked window in one batched pass of the flow CNN: reference <->
+        every neighbour, and (for the unseen fill) the two same-exposure neighbours of each
+        missing exposure, a <-> b.
+
+        Returns:
+            the flows, and with ``levels`` the flow pyramid at full resolution, coarsest first,
+            as ``flow_levels_ref_to`` / ``flow_levels_to_ref``: [(B, N, 2, H, W)] (else {}).
+        """
+        ldr, lin, ev = frames.ldr, frames.lin, frames.ev
         b, n = ldr.shape[:2]
         c = n // 2
         others = [i for i in range(n) if i != c]
@@ -188,11 +231,10 @@ class HDRNet(nn.Module):
         def nbs(x: Tensor) -> Tensor:  # the neighbours stacked along the batch, neighbour-major
             return x[:, others].transpose(0, 1).reshape(m * b, *x.shape[2:])
 
-        # one batched flow pass: reference <-> every neighbour, then (for the unseen fill) the
-        # two same-exposure neighbours of each missing exposure, a <-> b
         ia, ib = self.group_frames(n)
         k = len(ia)
-        if self.unseen_fill:
+        fill = self.fills_unseen(ablation)
+        if fill:
             def grp(x: Tensor, idx: list[int]) -> Tensor:
                 return x[:, idx].transpose(0, 1).reshape(len(idx) * b, *x.shape[2:])
             src = [torch.cat([rep(x), grp(x, ia)]) for x in (lin, ev, ldr)]
@@ -200,24 +242,22 @@ class HDRNet(nn.Module):
         else:
             src = [rep(x) for x in (lin, ev, ldr)]
             dst = [nbs(x) for x in (lin, ev, ldr)]
-        f_src_to, f_to_src, levels = self.pair_flows(*src, *dst, levels=flow_levels)
-        f_ref_to, f_to_ref = f_src_to[: m * b], f_to_src[: m * b]
+        f_src_to, f_to_src, pyramid = self.pair_flows(
+            *src, *dst, flow_scale=self.flow_scale * scales.flow, levels=levels)
         between = None
-        if self.unseen_fill:  # [kB, 2, H, W] x 2 -> [B, k, 2 (a->b, b->a), 2, H, W]
+        if fill:  # [kB, 2, H, W] x 2 -> [B, k, 2 (a->b, b->a), 2, H, W]
             ab = f_src_to[m * b:].reshape(k, b, 2, *ldr.shape[-2:])
             ba = f_to_src[m * b:].reshape(k, b, 2, *ldr.shape[-2:])
             between = torch.stack([ab, ba], 2).transpose(0, 1)
-
-        def per_frame(f: Tensor) -> Tensor:  # [m*B, 2, H, W] -> [B, N, 2, H, W], zero at c
-            f = f.reshape(m, b, *f.shape[1:]).transpose(0, 1)
-            return torch.cat([f[:, :c], torch.zeros_like(f[:, :1]), f[:, c:]], 1)
-
-        out = self.reconstruct(ldr, ev, lin, per_frame(f_ref_to), per_frame(f_to_ref), between)
-        if flow_levels:
-            half = levels[0].shape[0] // 2  # rows: src->dst, then dst->src
-            out["flow_levels_ref_to"] = [per_frame(lv[: m * b]) for lv in levels]
-            out["flow_levels_to_ref"] = [per_frame(lv[half: half + m * b]) for lv in levels]
-        return out
+        flows = Flows(_per_frame(f_src_to[: m * b], m, b), _per_frame(f_to_src[: m * b], m, b),
+                      between)
+        if not levels:
+            return flows, {}
+        half = pyramid[0].shape[0] // 2  # rows: src->dst, then dst->src
+        return flows, {
+            "flow_levels_ref_to": [_per_frame(lv[: m * b], m, b) for lv in pyramid],
+            "flow_levels_to_ref": [_per_frame(lv[half: half + m * b], m, b) for lv in pyramid],
+        }
 
     def group_frames(self, n: int) -> tuple[list[int], list[int]]:
         """Window positions of the neighbours a, b of each missing exposure d = 1..K-1."""
@@ -225,7 +265,9 @@ class HDRNet(nn.Module):
         offsets = group_offsets(self.num_exposures)
         return [c + oa for oa, _ in offsets], [c + ob for _, ob in offsets]
 
-    def check_inputs(self, ldr: Tensor, ev: Tensor, lin: Tensor) -> None:
+    def check_inputs(self, frames: Frames) -> None:
+        """One-line ValueErrors for a stacked window that does not fit this network."""
+        ldr, lin, ev = frames.ldr, frames.lin, frames.ev
         n = self.frames_per_sample
         if ldr.ndim != 5 or ldr.shape[1] != n or ldr.shape[2] != 3:
             raise ValueError(f"this network takes {n} frames for {self.num_exposures} exposures: "
@@ -238,25 +280,21 @@ class HDRNet(nn.Module):
             raise ValueError(f"frames must be at least {MIN_SIZE}x{MIN_SIZE} px, "
                              f"got {ldr.shape[-1]}x{ldr.shape[-2]}")
 
-    def reconstruct(self, ldr: Tensor, ev: Tensor, lin: Tensor, flow_ref_to: Tensor,
-                    flow_to_ref: Tensor, flow_between: Tensor | None = None) -> dict[str, Tensor]:
-        """Warp, fix occlusions, refine and merge, given the flows.
-
-        Args:
-            ldr, lin: (B, N, 3, H, W); ev: (B, N).
-            flow_ref_to: (B, N, 2, H, W) flows from the reference to each frame.
-            flow_to_ref: (B, N, 2, H, W) flows from each frame to the reference.
-            flow_between: (B, K-1, 2, 2, H, W) flows a->b and b->a between the two neighbours of
-                each missing exposure, for the unseen fill (None: no fill).
+    def reconstruct(self, frames: Frames, flows: Flows, *, scales: Scales = NATIVE,
+                    ablation: Ablation = FULL) -> dict[str, Tensor]:
+        """Warp, fix occlusions, refine and merge a stacked window, given its flows.
 
         Returns:
             dict: ``hdr`` (B, 3, H, W); per missing exposure d = 1..K-1: ``missing`` L
             (B, K-1, 3, H, W) canonical codes, ``missing_ev`` (B, K-1), ``ref_matched``
             (B, K-1, 3, H, W) the reference re-exposed to it, ``warped`` (B, K-1, 2, 3, H, W)
             the occlusion-fixed warped neighbours and ``occlusion`` (B, K-1, 2, 1, H, W) their
-            masks (canonical codes); the flows as given.
+            masks (canonical codes); the flows ``flow_ref_to``, ``flow_to_ref`` (B, N, 2, H, W)
+            after the unseen fill.
         """
-        b, n = ldr.shape[:2]
+        lin, ev = frames.lin, frames.ev
+        flow_ref_to, flow_to_ref = flows.ref_to, flows.to_ref
+        b, n = lin.shape[:2]
         c = n // 2
         k = self.num_exposures - 1
         ia, ib = self.group_frames(n)
@@ -271,14 +309,14 @@ class HDRNet(nn.Module):
         # only darker neighbours see what the clipped reference cannot; brighter ones clip in
         # the same places, so their flow is no better there (and nothing is filled)
         darker = ev_k < ev_ref.repeat(k)  # [kB]
-        if flow_between is not None and self.unseen_fill and bool(darker.any()):
-            between = flow_between.transpose(0, 1).reshape(k * b, 2, 2, *ldr.shape[-2:])
+        if flows.between is not None and self.fills_unseen(ablation) and bool(darker.any()):
+            between = flows.between.transpose(0, 1).reshape(k * b, 2, 2, *lin.shape[-2:])
             frac = torch.tensor([(c - i) / self.num_exposures for i in ia], dtype=lin.dtype,
                                 device=lin.device).repeat_interleave(b)  # d / K per row
             gain = torch.exp2((ev_ref.repeat(k) - ev_k).clamp_min(0.0))  # a, b matched to ref
             subs, (m_ref, m_a, m_b) = unseen_fields(
                 lin[:, c].repeat(k, 1, 1, 1), grp(lin, ia), grp(lin, ib), between, frac, darker,
-                gain, scale=self.flow_scale)
+                gain, scale=self.flow_scale * scales.flow)
             fa, fb = fill_unseen(fa, subs[0], m_ref), fill_unseen(fb, subs[1], m_ref)
             fa_back, fb_back = fill_unseen(fa_back, subs[2], m_a), fill_unseen(fb_back, subs[3], m_b)
             flow_ref_to, flow_to_ref = flow_ref_to.clone(), flow_to_ref.clone()
@@ -290,7 +328,7 @@ class HDRNet(nn.Module):
         occ_b = occlusion_mask(fb, fb_back)
         warp_a = backward_warp(grp(lin, ia), fa)  # linear exposure of the missing EV
         warp_b = backward_warp(grp(lin, ib), fb)
-        if self.occlusion_fixing:
+        if self.occlusion_fixing and ablation.occlusion_fixing:
             warp_a, warp_b = fill_occlusions(warp_a, warp_b, occ_a, occ_b)
         else:
             occ_a, occ_b = torch.zeros_like(occ_a), torch.zeros_like(occ_b)
@@ -299,13 +337,17 @@ class HDRNet(nn.Module):
         ref_matched = CANONICAL.forward((ref_lin * gain).clamp(0.0, 1.0))
         code_a, code_b = CANONICAL.forward(warp_a), CANONICAL.forward(warp_b)
         missing = self.refine(ref_matched, code_a, code_b, occ_a, occ_b,
-                              ev_k - ev_ref.repeat(k), learned=self.refinement)
+                              ev_k - ev_ref.repeat(k),
+                              learned=self.refinement and ablation.refinement,
+                              scale=self.refine.scale * scales.heads)
 
         def per_group(x: Tensor) -> Tensor:  # [kB, ...] -> [B, k, ...]
             return x.reshape(k, b, *x.shape[1:]).transpose(0, 1)
 
         hdr = self.merge_candidates(lin[:, c], ev_ref, per_group(missing), per_group(code_a),
-                          per_group(code_b), per_group(occ_a), per_group(occ_b), per_group(ev_k))
+                                    per_group(code_b), per_group(occ_a), per_group(occ_b),
+                                    per_group(ev_k), learned=ablation.learned_merge,
+                                    scale=self.merge.scale * scales.heads)
         return {
             "hdr": hdr,
             "missing": per_group(missing),
@@ -318,10 +360,13 @@ class HDRNet(nn.Module):
         }
 
     def merge_candidates(self, ref_lin: Tensor, ev_ref: Tensor, missing: Tensor, code_a: Tensor,
-               code_b: Tensor, occ_a: Tensor, occ_b: Tensor, ev_k: Tensor) -> Tensor:
+                         code_b: Tensor, occ_a: Tensor, occ_b: Tensor, ev_k: Tensor, *,
+                         learned: bool = True, scale: int | None = None) -> Tensor:
         """Merge head over the candidates [ref, L_1..L_k, warps a_1..a_k, b_1..b_k].
 
         Shapes: ref_lin (B, 3, H, W), ev_ref (B,), the rest (B, k, C, H, W) and ev_k (B, k).
+        ``learned=False`` merges with the prior alone (a hat-weighted merge); ``scale`` is the
+        head's resolution divisor (default its own).
         """
         ref_code = CANONICAL.forward(ref_lin)
         codes = torch.cat([ref_code.unsqueeze(1), missing, code_a, code_b], 1)  # [B, M, 3, H, W]
@@ -339,4 +384,11 @@ class HDRNet(nn.Module):
             torch.cat([occ_a, occ_b], 1).flatten(1, 2),
             gaps.view(*gaps.shape, 1, 1).expand(-1, -1, *ref_code.shape[-2:]),
         ], 1)
-        return self.merge(hdrs, prior, feats, learned=self.learned_merge)
+        return self.merge(hdrs, prior, feats, learned=learned, scale=scale)
+
+
+def _per_frame(f: Tensor, m: int, b: int) -> Tensor:
+    """[m*B, 2, H, W] neighbour-major flows -> [B, N, 2, H, W] with zero at the reference."""
+    c = m // 2
+    f = f.reshape(m, b, *f.shape[1:]).transpose(0, 1)
+    return torch.cat([f[:, :c], torch.zeros_like(f[:, :1]), f[:, c:]], 1)

@@ -2,7 +2,8 @@
 is bounded by the tile size rather than by the frame size.
 
 The flows are computed for the whole frame (at the flow CNN's reduced resolution, upsampled);
-then :meth:`HDRNet.reconstruct` runs on crops of every per-pixel input. A crop is the tile
+then :meth:`HDRNet.reconstruct` runs on crops of every per-pixel input
+(``HDRNet.forward(..., tile=...)`` comes here). A crop is the tile
 widened by
 
 - a context margin for the heads' receptive field (:func:`context_margin`): the refinement and
@@ -22,12 +23,14 @@ tolerance).
 from __future__ import annotations
 
 import math
-from typing import Iterator, Sequence
+from typing import TYPE_CHECKING, Iterator
 
-import torch
 from torch import Tensor
 
-from hdrnet.models.network import HDRNet
+from hdrnet.models.inputs import Ablation, Flows, Frames, Scales
+
+if TYPE_CHECKING:
+    from hdrnet.models.network import HDRNet
 
 __all__ = ["HEAD_RECEPTIVE_RADIUS", "context_margin", "alignment", "tile_boxes",
            "reconstruct_tiled", "release_free_memory"]
@@ -45,21 +48,24 @@ WARP_SUPPORT = 2
 _LIBC = None  # ctypes handle of glibc, False where absent (release_free_memory)
 
 
-def context_margin(net: HDRNet) -> int:
-    """Pixels of context each side of a tile, at the heads' current scale: one head's
+def _head_scales(net: HDRNet, scales: Scales) -> tuple[int, int]:
+    return net.refine.scale * scales.heads, net.merge.scale * scales.heads
+
+
+def context_margin(net: HDRNet, scales: Scales = Scales()) -> int:
+    """Pixels of context each side of a tile, at the heads' scale for ``scales``: one head's
     receptive radius plus :data:`CONTEXT_SLACK` head pixels. The merge head sees the
     refinement head's output, so the strict bound is twice that, but the far tail of the
     chained fields carries almost nothing: with the shipped model on a 1080p frame (heads at
     1/4) this margin gave a largest relative difference of 3.9e-4 against the untiled frame,
     and the strict bound 6.8e-4 (float rounding of different-size convolutions), both under
     two half-float EXR steps."""
-    scale = max(net.refine.scale, net.merge.scale)
-    return (HEAD_RECEPTIVE_RADIUS + CONTEXT_SLACK) * scale
+    return (HEAD_RECEPTIVE_RADIUS + CONTEXT_SLACK) * max(_head_scales(net, scales))
 
 
-def alignment(net: HDRNet) -> int:
+def alignment(net: HDRNet, scales: Scales = Scales()) -> int:
     """Crop origins are multiples of this: the heads' pooling grid in full-resolution pixels."""
-    return math.lcm(net.refine.scale, net.merge.scale) * HEAD_UNET_MULTIPLE
+    return math.lcm(*_head_scales(net, scales)) * HEAD_UNET_MULTIPLE
 
 
 def tile_boxes(height: int, width: int, tile: int) -> Iterator[tuple[int, int, int, int]]:
@@ -95,58 +101,32 @@ def release_free_memory() -> None:
         _LIBC.malloc_trim(0)
 
 
-def _crop(x: Tensor | None, size: tuple[int, int], box: tuple[int, int, int, int]
-          ) -> Tensor | None:
-    """Crop a tensor's last two dims when they are the frame's (others pass through)."""
-    if x is None or tuple(x.shape[-2:]) != size:
-        return x
-    y0, y1, x0, x1 = box
-    return x[..., y0:y1, x0:x1]
-
-
-def _window(x: Tensor | Sequence[Tensor], box: tuple[int, int, int, int] | None = None
-            ) -> Tensor:
-    """A window tensor (B, N, C, H, W), or its crop: from the tensor itself, or stacked from
-    per-frame (B, C, H, W) tensors along dim 1 (then only the crop is ever copied)."""
-    if torch.is_tensor(x):
-        return x if box is None else _crop(x, tuple(x.shape[-2:]), box)
-    if box is not None:
-        y0, y1, x0, x1 = box
-        x = [f[..., y0:y1, x0:x1] for f in x]
-    return torch.stack(list(x), 1)
-
-
-def reconstruct_tiled(net: HDRNet, ldr: Tensor | Sequence[Tensor], ev: Tensor,
-                      lin: Tensor | Sequence[Tensor], flow_ref_to: Tensor | Sequence[Tensor],
-                      flow_to_ref: Tensor | Sequence[Tensor], tile: int | None,
-                      margin: int | None = None, **extra: Tensor | None) -> Tensor:
+def reconstruct_tiled(net: HDRNet, frames: Frames, flows: Flows, tile: int | None, *,
+                      scales: Scales = Scales(), ablation: Ablation = Ablation(),
+                      margin: int | None = None) -> Tensor:
     """HDR of the window's reference, :meth:`HDRNet.reconstruct` run tile by tile.
 
     Args:
-        net: the network (at the scales it should run at).
-        ldr, lin: (B, N, 3, H, W); ev: (B, N).
-        flow_ref_to, flow_to_ref: (B, N, 2, H, W) full-resolution flows of the whole frame.
-            Each of these four may instead be a sequence of the N per-frame tensors
-            (B, C, H, W): a tile then stacks only its crops, so no full-size window is built.
+        net: the network.
+        frames, flows: the window and its full-resolution flows of the whole frame, stacked or
+            per frame (then a tile stacks only its crops, so no full-size window is built).
         tile: largest tile side in pixels (without margins); None or a frame that fits one
             tile runs untiled.
+        scales, ablation: as for :meth:`HDRNet.forward`.
         margin: context margin (default :func:`context_margin`).
-        extra: further keyword inputs of :meth:`HDRNet.reconstruct`; those whose last two
-            dims are the frame's are cropped like the frames.
 
     Returns:
         (B, 3, H, W) HDR in EV-0 units.
     """
-    size = tuple((ldr if torch.is_tensor(ldr) else ldr[0]).shape[-2:])
-    h, w = size
+    h, w = frames.size
     if tile is None or (h <= tile and w <= tile):
-        return net.reconstruct(_window(ldr), ev, _window(lin), _window(flow_ref_to),
-                               _window(flow_to_ref), **extra)["hdr"]
+        return net.reconstruct(frames.stacked(), flows.stacked(), scales=scales,
+                               ablation=ablation)["hdr"]
     if tile < 1:
         raise ValueError(f"tile must be a positive number of pixels, got {tile}")
-    margin = context_margin(net) if margin is None else int(margin)
-    align = alignment(net)
-    on_cpu = (ldr if torch.is_tensor(ldr) else ldr[0]).device.type == "cpu"
+    margin = context_margin(net, scales) if margin is None else int(margin)
+    align = alignment(net, scales)
+    on_cpu = frames.device.type == "cpu"
     if on_cpu:
         release_free_memory()  # the flows' temporaries, before the tiles reuse the heap
     out = None
@@ -154,18 +134,14 @@ def reconstruct_tiled(net: HDRNet, ldr: Tensor | Sequence[Tensor], ev: Tensor,
         cy0, cy1 = max(y0 - margin, 0), min(y1 + margin, h)
         cx0, cx1 = max(x0 - margin, 0), min(x1 + margin, w)
         # where the warps of this region read: its largest displacement, both axes
-        flows = [f[..., cy0:cy1, cx0:cx1]
-                 for f in ([flow_ref_to] if torch.is_tensor(flow_ref_to) else flow_ref_to)]
-        flows += [v[..., cy0:cy1, cx0:cx1] for v in extra.values()
-                  if v is not None and tuple(v.shape[-2:]) == size and v.shape[-3] == 2]
-        reach = max(math.ceil(max(float(f.abs().amax()) for f in flows)) + WARP_SUPPORT, 0)
+        reach = max(float(f[..., cy0:cy1, cx0:cx1].abs().amax()) for f in flows.fields())
+        reach = max(math.ceil(reach) + WARP_SUPPORT, 0)
         cy0, cy1 = max(cy0 - reach, 0), min(cy1 + reach, h)
         cx0, cx1 = max(cx0 - reach, 0), min(cx1 + reach, w)
         cy0, cx0 = cy0 - cy0 % align, cx0 - cx0 % align
         box = (cy0, cy1, cx0, cx1)
-        part = net.reconstruct(_window(ldr, box), ev, _window(lin, box),
-                               _window(flow_ref_to, box), _window(flow_to_ref, box),
-                               **{k: _crop(v, size, box) for k, v in extra.items()})["hdr"]
+        part = net.reconstruct(frames.stacked(box), flows.stacked(box), scales=scales,
+                               ablation=ablation)["hdr"]
         if out is None:
             out = part.new_empty((*part.shape[:-2], h, w))
         out[..., y0:y1, x0:x1] = part[..., y0 - cy0:y1 - cy0, x0 - cx0:x1 - cx0]

@@ -1,0 +1,131 @@
+"""What the graph takes besides its weights: the frames of a window, optionally their flows, the
+resolution the parts run at and which parts run. All are plain values passed to
+:meth:`hdrnet.models.HDRNet.forward`; nothing a caller does changes the network itself.
+
+A window holds N = 2K - 1 consecutive frames of a K-exposure cycle with the reference at
+N // 2. Per-frame tensors may be given either stacked, (B, N, C, H, W), or as a tuple of the N
+(B, C, H, W) tensors: a streaming reconstructor keeps frames and flows per frame, and a tile
+then stacks only its crops, so no full-size copy of the window is built.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import NamedTuple, Sequence
+
+import torch
+from torch import Tensor
+
+__all__ = ["Frames", "Flows", "Scales", "Ablation", "Box", "stack_window"]
+
+PerFrame = Tensor | tuple[Tensor, ...]
+#: (y0, y1, x0, x1) of a crop, in pixels
+Box = tuple[int, int, int, int]
+
+
+def stack_window(x: PerFrame, box: Box | None = None) -> Tensor:
+    """A window tensor (B, N, C, H, W), or its crop: from the tensor itself, or stacked from
+    per-frame (B, C, H, W) tensors along dim 1 (then only the crop is ever copied)."""
+    if torch.is_tensor(x):
+        if box is None:
+            return x
+        y0, y1, x0, x1 = box
+        return x[..., y0:y1, x0:x1]
+    if box is not None:
+        y0, y1, x0, x1 = box
+        x = tuple(f[..., y0:y1, x0:x1] for f in x)
+    return torch.stack(list(x), 1)
+
+
+def _first(x: PerFrame) -> Tensor:
+    return x if torch.is_tensor(x) else x[0]
+
+
+@dataclass(frozen=True)
+class Frames:
+    """The frames of a window.
+
+    Attributes:
+        ldr: codes in [0, 1], (B, N, 3, H, W) or N x (B, 3, H, W).
+        lin: the codes linearised with the camera's response, same layout.
+        ev: (B, N) EVs.
+    """
+
+    ldr: PerFrame
+    lin: PerFrame
+    ev: Tensor
+
+    @classmethod
+    def of(cls, batch: dict) -> Frames:
+        """The ``ldr``, ``lin`` and ``ev`` entries of a data-module batch."""
+        return cls(batch["ldr"], batch["lin"], batch["ev"])
+
+    @property
+    def size(self) -> tuple[int, int]:
+        """(H, W) of the frames."""
+        return tuple(_first(self.ldr).shape[-2:])
+
+    @property
+    def device(self) -> torch.device:
+        return _first(self.ldr).device
+
+    def stacked(self, box: Box | None = None) -> Frames:
+        """The same frames as (B, N, 3, H, W) tensors, cropped to ``box`` if given."""
+        return Frames(stack_window(self.ldr, box), stack_window(self.lin, box), self.ev)
+
+
+@dataclass(frozen=True)
+class Flows:
+    """Full-resolution flows of a window, in pixels (see :meth:`HDRNet.forward`).
+
+    Attributes:
+        ref_to: from the reference to each frame, (B, N, 2, H, W) or N x (B, 2, H, W); zero
+            at the reference.
+        to_ref: from each frame to the reference, same layout.
+        between: (B, K-1, 2, 2, H, W) flows a->b and b->a between the two neighbours of each
+            missing exposure, for the unseen fill; None: no fill.
+    """
+
+    ref_to: PerFrame
+    to_ref: PerFrame
+    between: Tensor | None = None
+
+    def stacked(self, box: Box | None = None) -> Flows:
+        """The same flows as window tensors, cropped to ``box`` if given."""
+        between = self.between
+        if between is not None and box is not None:
+            y0, y1, x0, x1 = box
+            between = between[..., y0:y1, x0:x1]
+        return Flows(stack_window(self.ref_to, box), stack_window(self.to_ref, box), between)
+
+    def fields(self) -> Sequence[Tensor]:
+        """Every flow field, per frame or stacked (for the largest displacement of a region)."""
+        out = [self.ref_to] if torch.is_tensor(self.ref_to) else list(self.ref_to)
+        return out + ([self.between] if self.between is not None else [])
+
+
+class Scales(NamedTuple):
+    """Resolution multipliers: the flow CNN runs at 1/(flow_scale * flow) of the frame and the
+    heads at 1/(head scale * heads), the network's own scales times these powers of two
+    (:func:`hdrnet.inference.auto_scale` picks them per frame size). (1, 1) runs as trained."""
+
+    flow: int = 1
+    heads: int = 1
+
+
+@dataclass(frozen=True)
+class Ablation:
+    """Which parts of the graph run. False switches a part off for this call; a part that the
+    network's configuration leaves out (``HDRNet(unseen_fill=False)``, ...) stays off.
+
+    Attributes:
+        unseen_fill: flows of regions the reference cannot see from the neighbours' flow.
+        occlusion_fixing: occluded warps filled from the other neighbour.
+        refinement: the learned refinement head (off: its prior, visibility-weighted warps).
+        learned_merge: the learned merge head (off: its prior, a hat-weighted merge).
+    """
+
+    unseen_fill: bool = True
+    occlusion_fixing: bool = True
+    refinement: bool = True
+    learned_merge: bool = True
