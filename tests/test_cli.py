@@ -278,6 +278,7 @@ def _partial_save(obj: object, f: object, *args: object, **kwargs: object) -> No
 
 def _writers(tmp_path: Path) -> dict:
     """Every atomic writer, each writing ``tmp_path/out/<name>``."""
+    from hdrnet.cli import synth as synth_module
     from hdrnet.cli.reconstruct import write_preview_video
     from hdrnet.evaluation.results import write_summary
     from hdrnet.inference import save_weights
@@ -302,6 +303,8 @@ def _writers(tmp_path: Path) -> dict:
         "sdr.mp4": lambda: write_sdr_video([np.zeros((16, 16, 3), np.uint8)] * 2,
                                            out / "sdr.mp4", 10.0),
         "preview.mp4": lambda: write_preview_video([_png(tmp_path)] * 2, out / "preview.mp4"),
+        "fwd.npy": lambda: synth_module._write_npy(out / "fwd.npy", torch.zeros(2, 4, 4)),
+        "occ.png": lambda: synth_module._write_mask(out / "occ.png", torch.ones(1, 4, 4)),
     }
 
 
@@ -321,7 +324,7 @@ def _png(tmp_path: Path) -> Path:
 
 
 WRITERS = ["a.exr", "a.png", "a.tif", "a.hdr", "exposures.csv", "summary.md", "w.pt",
-           "last.ckpt", "hdr10.mp4", "sdr.mp4", "preview.mp4"]
+           "last.ckpt", "hdr10.mp4", "sdr.mp4", "preview.mp4", "fwd.npy", "occ.png"]
 
 
 @pytest.mark.parametrize("name", WRITERS)
