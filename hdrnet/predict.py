@@ -13,7 +13,6 @@ frame equals ``hdrnet reconstruct``'s (same graph, scales and tiling).
 
 from __future__ import annotations
 
-from pathlib import Path
 from typing import Any, Sequence
 
 import lightning as L
@@ -45,7 +44,7 @@ class ClipChunks(Dataset):
 
     An item: ``ldr`` (F, 3, H, W) codes of frames ``first`` .. ``first`` + F - 1, ``refs`` the
     frames to reconstruct from them, ``exposures`` (T,) every frame's EV, ``length`` T, the
-    ``response`` spec, and per reference its ``target`` EXR path and ``source`` frame path.
+    ``response`` spec, and per reference its ``source`` frame path.
     """
 
     def __init__(self, input: str, output: str, exposures: Sequence[float] | None = None,
@@ -53,19 +52,18 @@ class ClipChunks(Dataset):
                  overwrite: bool = False, chunk_size: int = 8) -> None:
         from hdrnet.camera import get_response
         from hdrnet.io import LDRSequence
-        from hdrnet.io.outputs import ExpectedFrame, plan_resume
+        from hdrnet.io.outputs import FrameWriter
 
         spec = ",".join(str(e) for e in exposures) if exposures is not None else None
         self.seq = LDRSequence(input, exposures=spec, exposure_offset=exposure_offset)
         get_response(response)  # a bad spec fails here, before any work
         self.response = response
         self.k = num_exposures or len(set(self.seq.exposures))
-        out = Path(output)
-        self.targets = [out / f"{name}.exr" for name in self.seq.names]
+        #: the products' names, attributes and resume rule, as ``hdrnet reconstruct``'s
+        self.writer = FrameWriter.for_sequence(output, self.seq)
         # resume: what is there is verified, not trusted by name; stale temp files removed
-        self.todo = plan_resume(self.targets, self.seq.size, [
-            ExpectedFrame(i, float(ev), str(self.seq.paths[i]))
-            for i, ev in enumerate(self.seq.exposures)], overwrite=overwrite).todo
+        self.todo = self.writer.plan(self.seq.size, self.seq.exposures, self.seq.paths,
+                                     overwrite=overwrite).todo
         self.chunks = chunk_runs(sorted(self.todo), chunk_size)
 
     def __len__(self) -> int:
@@ -81,7 +79,6 @@ class ClipChunks(Dataset):
         return {"ldr": ldr, "first": first, "length": total, "refs": torch.tensor(refs),
                 "exposures": torch.tensor([float(e) for e in self.seq.exposures]),
                 "response": self.response,
-                "target": [str(self.targets[n]) for n in refs],
                 "source": [str(self.seq.paths[n]) for n in refs]}
 
 
@@ -91,7 +88,7 @@ def _unbatch(batch: dict) -> dict:
     for key, value in batch.items():
         if torch.is_tensor(value):
             out[key] = value[0]
-        elif key in ("target", "source"):  # lists of per-reference strings: [(s,), (s,), ...]
+        elif key == "source":  # a list of per-reference strings: [(s,), (s,), ...]
             out[key] = [v[0] for v in value]
         else:
             out[key] = value[0]
@@ -100,7 +97,7 @@ def _unbatch(batch: dict) -> dict:
 
 def predict_chunk(reconstructor: Any, batch: dict) -> dict[str, Any]:
     """Stream one chunk (a loader batch of one) -> ``hdr`` (R, 3, H, W) and per-reference
-    ``index``, ``ev``, ``target``, ``source``."""
+    ``index``, ``ev``, ``source``."""
     chunk = _unbatch(batch)
     first, length = int(chunk["first"]), int(chunk["length"])
     refs = [int(n) for n in chunk["refs"]]
@@ -110,7 +107,7 @@ def predict_chunk(reconstructor: Any, batch: dict) -> dict[str, Any]:
                                                    chunk["response"], length=length,
                                                    only=refs)]
     return {"hdr": torch.stack(hdrs), "index": refs, "ev": [evs[n] for n in refs],
-            "target": chunk["target"], "source": chunk["source"]}
+            "source": chunk["source"]}
 
 
 class ClipPredictDataModule(L.LightningDataModule):
@@ -159,7 +156,13 @@ class ClipPredictDataModule(L.LightningDataModule):
 
 
 class HDRPredictionWriter(BasePredictionWriter):
-    """Writes each predicted frame as ``<output>/<stem>.exr`` (half, PIZ, atomic)."""
+    """Writes each predicted frame with the clip's :class:`hdrnet.io.outputs.FrameWriter`
+    (``<output>/<stem>.exr``, the attributes and atomic write of ``hdrnet reconstruct``).
+
+    Args:
+        half: half-float EXRs (default), else float32.
+        compression: EXR compression (``piz`` default).
+    """
 
     def __init__(self, half: bool = True, compression: str = "piz") -> None:
         super().__init__(write_interval="batch")
@@ -168,12 +171,11 @@ class HDRPredictionWriter(BasePredictionWriter):
     def write_on_batch_end(self, trainer: L.Trainer, pl_module: L.LightningModule,
                            prediction: Any, batch_indices: Any, batch: Any, batch_idx: int,
                            dataloader_idx: int = 0) -> None:
-        from hdrnet.io import write_exr
+        from hdrnet.io.outputs import FrameWriter
 
+        dataset = trainer.datamodule.dataset
+        writer = FrameWriter(dataset.writer.output, dataset.seq.names, dataset.seq.path,
+                             half=self.half, compression=self.compression)
         for r, hdr in enumerate(prediction["hdr"]):
-            write_exr(prediction["target"][r], hdr.float().cpu(), half=self.half,
-                      compression=self.compression,
-                      attributes={"ev": float(prediction["ev"][r]),
-                                  "frame_index": int(prediction["index"][r]),
-                                  "source_file": str(prediction["source"][r]),
-                                  "hdr_units": "linear EV-0"})
+            writer.write(int(prediction["index"][r]), hdr, float(prediction["ev"][r]),
+                         prediction["source"][r])

@@ -87,6 +87,7 @@ def test_predict_writes_only_missing_frames(tmp_path, one_thread):
     assert written == [f"frame_{i:03d}" for i in range(5)]
     img, attrs = read_exr(out / "frame_002.exr")
     assert int(attrs["frame_index"]) == 2 and float(attrs["ev"]) == -2.0
+    assert attrs["source_file"] == "frame_002.png"  # relative, as hdrnet reconstruct writes
     (out / "frame_003.exr").unlink()
     again = _predict(clip, out, 2, net)
     assert sorted(again) == [3]
