@@ -59,7 +59,7 @@ def test_ev_and_exposure_time():
     assert torch.allclose(cam.ev_from_exposure_time([0.01, 0.04], reference=0.01),
                           torch.tensor([0.0, 2.0]))
     assert math.isclose(float(cam.exposure_time_from_ev(2.0, 0.01)), 0.04)
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="^exposure times must be positive and finite$"):
         cam.ev_from_exposure_time([0.01, -1.0])
 
 
@@ -109,7 +109,7 @@ def test_quantisation_levels_and_gradient(bits):
     assert torch.allclose(q * levels, torch.round(q * levels), atol=1e-3)
     q.sum().backward()
     assert torch.equal(y.grad, torch.ones_like(y))  # straight-through
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="^bit depth must be 8, 10, 12 or 16, got 9$"):
         cam.quantize(y, 9)
 
 

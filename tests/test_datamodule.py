@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import re
 from itertools import pairwise, product
 
 import numpy as np
@@ -94,13 +95,15 @@ def test_synthetic_dataset_determinism_and_seeds():
     assert not torch.equal(a[0]["hdr"], other[0]["hdr"])
     assert not torch.equal(a[0]["hdr"], a[1]["hdr"])
     assert a.sample_seed(2) == 2 and other.sample_seed(0) == SEED_STRIDE
-    with pytest.raises(IndexError):
+    with pytest.raises(IndexError, match="^sample 3 out of range for 3 samples$"):
         a[3]
-    with pytest.raises(ValueError, match="distinct"):
+    with pytest.raises(ValueError, match=re.escape(
+            "exposures must be at least two distinct EVs, got [-2.0, -2.0]")):
         SyntheticHDRVideoDataset(1, exposures=(-2.0, -2.0))
-    with pytest.raises(ValueError, match="ev_jitter"):
+    with pytest.raises(ValueError, match="^ev_jitter must be >= 0, got -1.0$"):
         SyntheticHDRVideoDataset(1, ev_jitter=-1.0)
-    with pytest.raises(ValueError, match="size"):
+    with pytest.raises(ValueError, match=re.escape(
+            "size must be (H, W) with H, W >= 8, got (4, 4)")):
         SyntheticHDRVideoDataset(1, size=(4, 4))
 
 
@@ -193,10 +196,13 @@ def test_hdr_folder_dataset(tmp_path):
         stops = math.log2(float(level)) - (-float(s["ev"].min()))
         assert -1.5 <= stops <= 1.5, stops
     assert torch.equal(ds[1]["ldr"], ds[1]["ldr"])
-    with pytest.raises(InputError):
+    with pytest.raises(InputError) as err:
         HDRFolderDataset(tmp_path / "short", size=48)
-    with pytest.raises(InputError):
+    assert str(err.value) == (f"{tmp_path / 'short'}: holds no sequence of at least 3 EXR "
+                              "frames (one sub-folder of .exr files per sequence)")
+    with pytest.raises(InputError) as err:
         HDRFolderDataset(tmp_path / "missing", size=48)
+    assert str(err.value) == f"{tmp_path / 'missing'}: no such folder of HDR sequences"
 
 
 # ----------------------------------------------------------------------------- synth CLI
@@ -251,19 +257,23 @@ def test_synth_cli_16_bit_and_spaced_negative_exposures(tmp_path):
 
 
 @pytest.mark.parametrize("argv, message", [
-    (["--frames", "1"], "--frames"),
-    (["--exposures", "-2,-2"], "--exposures"),
-    (["--exposures", "a,b"], "--exposures"),
-    (["--size", "10x10"], "--size"),
-    (["--response", "nonsense"], "--response"),
-    (["--motion", "warp"], "--motion"),
-    (["--bits", "12"], "--bits"),
+    (["--frames", "1"], "--frames: need at least 2 frames, got 1"),
+    (["--exposures", "-2,-2"], "--exposures: exposure cycle '-2,-2' holds one exposure; give "
+                               "at least two distinct EVs such as '-2,1'"),
+    (["--exposures", "a,b"], "--exposures: exposure cycle 'a,b': 'a' is not a number"),
+    (["--size", "10x10"], "argument --size: size 10x10: width and height must be >= 32 "
+                          "(see --help)"),
+    (["--response", "nonsense"], "--response: unknown response 'nonsense': use linear, srgb, "
+                                 "gamma[:γ], sigmoid[:n,σ] or a table file"),
+    (["--motion", "warp"], "argument --motion: 'warp': use slow, normal, fast or pixels per "
+                           "frame (>= 0) (see --help)"),
+    (["--bits", "12"], "argument --bits: invalid choice: 12 (choose from 8, 16) (see --help)"),
 ])
 def test_synth_cli_errors(tmp_path, capsys, argv, message):
     rc = synth_main(["--output", str(tmp_path / "x"), "--size", "32", *argv])
-    err = capsys.readouterr().err
     assert rc == 2
-    assert err.count("\n") == 1 and err.startswith("hdrnet synth: error:") and message in err
+    assert capsys.readouterr().err == f"hdrnet synth: error: {message}\n"
+    assert not (tmp_path / "x").exists()  # refused before anything is written
 
 
 # ----------------------------------------------------------------------------- cache
@@ -277,12 +287,15 @@ def test_cached_dataset_round_trip(tmp_path):
     for i in range(2):
         a, b = ds[i], cached[i]
         assert set(a) == set(b) and all(torch.equal(a[k], b[k]) for k in a)
-    with pytest.raises(InputError, match="overwrite"):
+    with pytest.raises(InputError) as err:
         CachedDataset.write(ds, folder)
+    assert str(err.value) == (f"{folder}: already holds 2 cached samples; pass overwrite=True "
+                              "to replace them")
     CachedDataset.write(SyntheticHDRVideoDataset(1, size=32, seed=9), folder, overwrite=True)
     assert len(CachedDataset(folder)) == 1
-    with pytest.raises(InputError):
+    with pytest.raises(InputError) as err:
         CachedDataset(tmp_path / "empty")
+    assert str(err.value) == f"{tmp_path / 'empty'}: no such folder of cached samples"
 
 
 # ----------------------------------------------------------------------------- data module

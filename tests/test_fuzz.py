@@ -6,8 +6,10 @@ refused with the documented exception on one line that names the file or the arg
 leaves nothing behind."""
 
 import math
+import re
 import struct
 import zlib
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -19,7 +21,8 @@ from hypothesis import strategies as st
 from hdrnet.inference import CheckpointError, Reconstructor, load_model, save_weights
 from hdrnet.io import InputError, parse_exposure_cycle, read_exr, read_ldr, read_sidecar, write_exr
 from hdrnet.io.exposures import MAX_ABS_EV
-from hdrnet.photometry import get_response
+from hdrnet.photometry import GAMMA_LIMITS, SIGMOID_N_LIMITS, SIGMOID_SIGMA_LIMITS, get_response
+from hdrnet.validation import MAX_SCALE
 
 #: examples per property: 8 properties x 30 examples stay well inside 30 s on one core
 EXAMPLES = 30
@@ -28,10 +31,36 @@ FUZZ = settings(max_examples=EXAMPLES, deadline=None, derandomize=True,
                                        HealthCheck.too_slow])
 
 
-def _one_line(exc: BaseException, name: str) -> None:
+def _one_line(exc: BaseException, start: str) -> None:
+    """The refusal is one line that starts by naming the file or argument (``start``)."""
     text = str(exc)
     assert "\n" not in text and "\r" not in text, text
-    assert name in text, (name, text)
+    assert text.startswith(start), (start, text)
+
+
+def _ev(token: str) -> float | None:
+    """The documented EV syntax: a float or a fraction such as ``1/3``, no ``_``."""
+    num, slash, den = token.partition("/")
+    if "_" in token:
+        return None
+    try:
+        return float(num) / float(den) if slash else float(token)
+    except (ValueError, ZeroDivisionError):
+        return None
+
+
+def _expected_cycle(spec: str) -> list[float] | None:
+    """The cycle a spec documents (EVs split by commas and/or spaces, an optional leading
+    ``=``, finite and within ±MAX_ABS_EV, two distinct at least), None where it is invalid."""
+    text = spec.strip()
+    text = text[1:].strip() if text.startswith("=") else text
+    fields = text.split(",")
+    if not text or any(not f.strip() for f in fields):
+        return None
+    values = [_ev(t) for f in fields for t in f.split()]
+    if any(v is None or not math.isfinite(v) or abs(v) > MAX_ABS_EV for v in values):
+        return None
+    return values if len(set(values)) >= 2 else None
 
 
 # ----------------------------------------------------------------------------- exposure cycles
@@ -46,14 +75,14 @@ _token = st.one_of(
 @given(st.lists(_token, min_size=1, max_size=5), st.sampled_from([",", ", ", ",,", " "]))
 def test_cycle_specs(tokens, sep):
     spec = sep.join(tokens)
+    expected = _expected_cycle(spec)
     try:
         cycle = parse_exposure_cycle(spec)
     except InputError as exc:
-        _one_line(exc, "--exposures")
+        _one_line(exc, f"--exposures: exposure cycle {spec!r}")
+        assert expected is None, (spec, str(exc))  # refused only when it is invalid
         return
-    assert len(set(cycle)) >= 2
-    assert all(math.isfinite(v) and abs(v) <= MAX_ABS_EV for v in cycle)
-    assert "" not in [f.strip() for f in spec.lstrip("=").split(",")]
+    assert cycle == expected
 
 
 # ----------------------------------------------------------------------------- sidecars
@@ -84,11 +113,28 @@ def test_sidecars(tmp_path_factory, evs, named, comment, junk_lines):
        st.lists(st.floats(allow_nan=True, allow_infinity=True), max_size=3))
 def test_response_specs(name, args):
     spec = name + (":" + ",".join(repr(a) for a in args) if args else "")
+    if name == "gamma":
+        valid = len(args) <= 1 and all(math.isfinite(a) and GAMMA_LIMITS[0] <= a
+                                       <= GAMMA_LIMITS[1] for a in args)
+    elif name == "sigmoid":
+        valid = not args or (len(args) == 2 and all(math.isfinite(a) for a in args)
+                             and SIGMOID_N_LIMITS[0] <= args[0] <= SIGMOID_N_LIMITS[1]
+                             and SIGMOID_SIGMA_LIMITS[0] <= args[1] <= SIGMOID_SIGMA_LIMITS[1])
+    else:
+        valid = name in ("srgb", "linear") and not args
     try:
         response = get_response(spec)
     except ValueError as exc:
-        _one_line(exc, "response" if "response" in str(exc) else name)
+        assert not valid, (spec, str(exc))
+        if name in ("gamma", "sigmoid"):  # parameters out of range or not two numbers
+            _one_line(exc, f"bad response spec {spec!r}: ")
+        elif Path(spec).suffix:  # "srgb:0.5" reads as the name of a table file: missing
+            _one_line(exc, f"{spec}: cannot read response table (No such file")
+        else:
+            assert str(exc) == (f"unknown response {spec!r}: use linear, srgb, gamma[:γ], "
+                                "sigmoid[:n,σ] or a table file")
         return
+    assert valid, spec
     x = response.inverse(torch.linspace(0, 1, 65))
     assert torch.isfinite(x).all() and (x.diff() >= -1e-6).all()
     assert float(x[-1] - x[0]) > 0.5  # the codes are spread, not collapsed to one value
@@ -99,13 +145,15 @@ def test_response_specs(name, args):
 def test_response_tables(tmp_path_factory, ys):
     path = tmp_path_factory.mktemp("table") / "curve.txt"
     path.write_text("\n".join(repr(y) for y in ys) + "\n")
+    valid = (len(ys) >= 2 and min(ys) >= -1e-6 and max(ys) <= 1 + 1e-6
+             and ys[-1] - ys[0] >= 0.5 and all(b >= a for a, b in zip(ys, ys[1:])))
     try:
         response = get_response(str(path))
     except ValueError as exc:
-        _one_line(exc, str(path))
+        _one_line(exc, f"{path}: ")
+        assert not valid, (ys, str(exc))  # refused only when the table is not a response
         return
-    assert len(ys) >= 2 and min(ys) >= -1e-6 and max(ys) <= 1 + 1e-6
-    assert ys[-1] - ys[0] >= 0.5 and all(b >= a for a, b in zip(ys, ys[1:]))
+    assert valid, ys
     assert torch.isfinite(response.inverse(torch.linspace(0, 1, 9))).all()
 
 
@@ -194,6 +242,14 @@ def test_checkpoint_dicts(tmp_path_factory, payload, with_format, with_config):
 
 # ----------------------------------------------------------------------------- API arguments
 _NET = tiny_net()
+#: how every documented refusal of Reconstructor(scale=...) and its stream() starts
+_STREAM_REFUSAL = re.compile(
+    r"scale must be a power of two from 1 to \d+"
+    r"|frames: (frame \d+ |an array of frames has 4 dimensions)|frames holds no frames$"
+    r"|exposures: |exposures hold non-finite values$|only: "
+    r"|the model is for 2 exposures but the clip has \d+ distinct exposures"
+    r"|frame \d+: exposure \S+ breaks the 2-exposure cycle"
+)
 
 
 @FUZZ
@@ -205,21 +261,27 @@ _NET = tiny_net()
 def test_stream_arguments(one_thread, shape, exposures, only, scale):
     frames = torch.rand(shape) if len(shape) == 4 and shape[1] == 3 else np.random.rand(
         *shape).astype(np.float32)
+    t = shape[0]
+    valid = (
+        shape in ((3, 32, 40, 3), (3, 3, 32, 40))  # (T, H, W, 3) or (T, 3, H, W), >= 32 px
+        # one finite EV per frame, two distinct ones, alternating
+        and len(exposures) == t and len(set(exposures)) == 2
+        and all(math.isfinite(e) and abs(e) <= MAX_ABS_EV for e in exposures)
+        and all(exposures[i] == exposures[i - 2] for i in range(2, t))
+        and (only is None or all(0 <= i < t for i in only))
+        and (scale is None or scale == (1, 2) or (isinstance(scale, int) and 1 <= scale
+                                                  <= MAX_SCALE and not scale & (scale - 1)))
+    )
     try:
         rec = Reconstructor(_NET, scale=scale)
         out = list(rec.stream(frames, exposures, "srgb", only=only))
     except ValueError as exc:
         text = str(exc)
         assert "\n" not in text
-        assert text.split(" ")[0].rstrip(":") in (
-            "frames", "exposures", "only", "length", "scale", "the", "frame"
-        ) or "exposure" in text
+        assert _STREAM_REFUSAL.match(text), text  # names the argument at fault
+        assert not valid, text
         return
-    t = shape[0]
-    # accepted: one finite EV per frame, two distinct ones, alternating
-    assert len(exposures) == t and len(set(exposures)) == 2
-    assert all(math.isfinite(e) and abs(e) <= MAX_ABS_EV for e in exposures)
-    assert all(exposures[i] == exposures[i - 2] for i in range(2, t))
+    assert valid
     assert [i for i, _ in out] == (sorted(set(only)) if only is not None else list(range(t)))
     assert all(torch.isfinite(h).all() and h.shape[0] == 3 for _, h in out)
 

@@ -175,7 +175,7 @@ def test_exr_atomic_on_failed_write(tmp_path: Path, rng: np.random.Generator,
     monkeypatch.setattr(exr_module.OpenEXR, "File", real_file)
     write_exr(dest, np.ones((H, W, 3), np.float32))
     monkeypatch.setattr(exr_module.OpenEXR, "File", FailingFile)
-    with pytest.raises(InputError):
+    with pytest.raises(InputError, match="frame.exr: cannot write the EXR"):
         write_exr(dest, _hdr(rng))
     monkeypatch.setattr(exr_module.OpenEXR, "File", real_file)
     back, _ = read_exr(dest)  # the earlier file is intact
@@ -436,7 +436,7 @@ def test_folder_sequence(tmp_path: Path, rng: np.random.Generator) -> None:
     for got, want in zip(seq.iter_frames(), images, strict=True):
         np.testing.assert_allclose(got, want, atol=1e-7)
     assert len(list(seq.iter_frames(2, 4))) == 2
-    with pytest.raises(IndexError):
+    with pytest.raises(IndexError, match="^frame 5 is out of range for 5 frames$"):
         seq[5]
     seq.validate(decode=True)
 

@@ -129,7 +129,8 @@ def test_radiance_bad_files(tmp_path):
     (tmp_path / "t.hdr").write_bytes(b"#?RADIANCE\nFORMAT=32-bit_rle_rgbe\n\n-Y 8 +X 8\n\x02")
     with pytest.raises(InputError, match="t.hdr: cannot decode"):
         read_hdr(tmp_path / "t.hdr")
-    with pytest.raises(InputError, match="negative"):
+    with pytest.raises(InputError, match="n.hdr: image holds negative values, which RGBE "
+                                         "cannot store$"):
         write_hdr(tmp_path / "n.hdr", -np.ones((4, 4, 3), np.float32))
     assert not (tmp_path / "n.hdr").exists()
 

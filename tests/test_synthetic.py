@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import re
 
 import pytest
 import torch
@@ -94,17 +95,20 @@ def test_clip_shapes_and_values():
 
 
 def test_config_validation():
-    with pytest.raises(ValueError, match="motion"):
+    with pytest.raises(ValueError, match=re.escape(
+            "motion must be one of ['fast', 'normal', 'slow'] or pixels per frame, got "
+            "'warp speed'")):
         SceneConfig(motion="warp speed")
-    with pytest.raises(ValueError, match="motion"):
+    with pytest.raises(ValueError, match="^motion in pixels per frame must be >= 0, got -3.0$"):
         SceneConfig(motion=-3.0)
-    with pytest.raises(ValueError, match="num_layers"):
+    with pytest.raises(ValueError, match=re.escape(
+            "num_layers must be a range 0 <= lo <= hi <= 254, got (5, 2)")):
         SceneConfig(num_layers=(5, 2))
-    with pytest.raises(ValueError, match="frame size"):
+    with pytest.raises(ValueError, match="^frame size must be at least 8x8, got 256x4$"):
         SceneConfig(height=4)
-    with pytest.raises(ValueError, match="num_frames"):
+    with pytest.raises(ValueError, match="^num_frames must be >= 1, got 0$"):
         generate_clip(0, 32, 32)
-    with pytest.raises(IndexError):
+    with pytest.raises(IndexError, match="^frame 2 out of range for a clip of 2 frames$"):
         generate_clip(2, 32, 32).flow(0, 2)
     assert SceneConfig(motion="12.5").motion_px() == 12.5
     assert SceneConfig(height=128, width=512, motion="normal").motion_px() == pytest.approx(10.0)
@@ -263,7 +267,7 @@ def test_render_exposures_follow_the_evs():
         ratio = lin[n][ok].sum() / radiance[n][ok].sum()
         assert ratio == pytest.approx(2.0**ev, rel=0.03)
     assert ldr[1].mean() > ldr[0].mean() and ldr[1].mean() > ldr[2].mean()
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match=re.escape("evs must be (3,), got (2,)")):
         render_exposures(clip.hdr, evs[:2], camera)
 
 
