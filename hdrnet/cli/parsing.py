@@ -60,7 +60,8 @@ class CommandParser(ArgumentParser):
         super().__init__(prog=prog, description=description, epilog=epilog,
                          formatter_class=_RawHelp if raw_description else _Help)
         self.one_line_errors = one_line_errors
-        # argparse's own pattern: only a single number may start with '-' (module docstring)
+        # the pattern argparse tells a negative number from an option by (it has no public
+        # setting); its own accepts only a single number, so "-2,1" would read as an option
         self._negative_number_matcher = NEGATIVE_VALUES
 
     def error(self, message: str, ex: Exception | None = None) -> NoReturn:

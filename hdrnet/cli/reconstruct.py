@@ -17,7 +17,6 @@ import numpy as np
 import torch
 from jsonargparse import Namespace
 
-from hdrnet.camera import get_response, mu_law, normalize_hdr
 from hdrnet.cli.parsing import (
     VALUES_RULE,
     CommandParser,
@@ -26,6 +25,7 @@ from hdrnet.cli.parsing import (
     power_of_two,
     real,
 )
+from hdrnet.photometry import get_response, mu_law, normalize_hdr
 
 __all__ = ["build_parser", "main", "tone_map_preview", "write_preview_video"]
 

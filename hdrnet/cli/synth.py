@@ -30,7 +30,6 @@ import torch.nn.functional as F
 from jsonargparse import Namespace
 from torch import Tensor
 
-from hdrnet.camera import NoiseModel, get_response
 from hdrnet.cli.parsing import VALUES_RULE, CommandParser, integer
 from hdrnet.data.synthetic import (
     MOTION_PRESETS,
@@ -40,7 +39,7 @@ from hdrnet.data.synthetic import (
     random_camera,
     render_exposures,
 )
-from hdrnet.photometry import tonemapped
+from hdrnet.photometry import NoiseModel, get_response, tonemapped
 from hdrnet.viz import flow_to_rgb
 
 __all__ = ["build_parser", "main"]
