@@ -185,7 +185,7 @@ def case_response(rng: random.Random, work: Path):
         fine = bool(torch.isfinite(x).all()) and bool((x.diff() >= -1e-6).all())
         # a response must spread the codes: a curve that sends them all to ~one value is wrong
         return fine and float(x[-1] - x[0]) > 0.5
-    return valid, lambda: get_response(spec), ("response", "gamma", "sigmoid", spec[:20]), check
+    return valid, lambda: get_response(spec), (spec or repr(spec),), check  # names the spec
 
 
 def _png_bytes(codes: np.ndarray) -> bytes:

@@ -40,17 +40,29 @@ def test_tabulated_response_from_file(tmp_path):
                           torch.tensor([0.5]), atol=0.02)
 
 
-def test_bad_responses_are_clear(tmp_path):
-    with pytest.raises(ValueError, match="unknown response"):
-        cam.get_response("banana")
+@pytest.mark.parametrize("spec", ["banana", "", " "])
+def test_unknown_responses_are_named(spec):
+    with pytest.raises(ValueError) as err:
+        cam.get_response(spec)
+    assert str(err.value) == (f"unknown response {spec!r}: use linear, srgb, gamma[:γ], "
+                              "sigmoid[:n,σ] or a table file")
+
+
+def test_bad_response_tables_are_clear(tmp_path):
     bad = tmp_path / "bad.txt"
     bad.write_text("0 0\n0.5 0.9\n0.4 1.0\n")
-    with pytest.raises(ValueError, match="bad.txt"):
+    with pytest.raises(ValueError) as err:
         cam.get_response(str(bad))
+    assert str(err.value) == (f"{bad}: a tabulated response must be increasing in x and "
+                              "non-decreasing in y")
     nan = tmp_path / "nan.txt"
     nan.write_text("0 0\n0.5 nan\n1 1\n")
-    with pytest.raises(ValueError, match="nan.txt"):
+    with pytest.raises(ValueError) as err:
         cam.get_response(str(nan))
+    assert str(err.value) == f"{nan}: a tabulated response holds non-finite values"
+    with pytest.raises(ValueError) as err:
+        cam.get_response(str(tmp_path))  # a folder is no table
+    assert str(err.value) == f"{tmp_path}: cannot read response table (Is a directory)"
 
 
 def test_ev_and_exposure_time():

@@ -82,7 +82,7 @@ def get_response(spec: str | Response) -> Response:
     except ValueError as exc:
         raise ValueError(f"bad response spec {spec!r}: {exc}") from None
     path = Path(str(spec))
-    if path.suffix or path.exists():
+    if str(spec) and (path.suffix or path.exists()):  # "" would be Path("."), a folder
         return load_response_table(path)
     raise ValueError(
         f"unknown response {spec!r}: use linear, srgb, gamma[:γ], sigmoid[:n,σ] or a table file"
