@@ -102,11 +102,13 @@ def captured_fd2():
 
 
 def refusal(exc: BaseException, names: tuple[str, ...], noise: str, caught: list) -> str:
-    """Classify a refusal: clean if one line, naming one of ``names``, with no noise."""
+    """Classify a refusal: clean if one line, naming one of ``names`` (a name starting with
+    ``^`` must start the message), with no noise."""
     text = str(exc)
     if "\n" in text.strip() or noise.strip() or caught:
         return "messy_refusal"
-    if names and not any(n and n in text for n in names):
+    if names and not any(n and (text.startswith(n[1:]) if n[0] == "^" else n in text)
+                         for n in names):
         return "messy_refusal"
     return "clean_refusal"
 

@@ -351,6 +351,13 @@ def case_ckpt(rng: random.Random, work: Path, tiny: HDRNet):
     return valid, call, (str(path),), check
 
 
+#: the argument each invalid mutation of case_api breaks (the others break ``frames``)
+_API_ARGUMENT = {"only_bad": "only", "nan_ev": "exposures", "big_ev": "exposures",
+                 "str_ev": "exposures", "few_ev": "exposures", "scale0": "scale",
+                 "scale_bad": "scale", "threads0": "threads", "device": "device",
+                 "model_int": "model", "length_bad": "length"}
+
+
 def case_api(rng: random.Random, work: Path, tiny: HDRNet):
     t = rng.randint(2, 4)
     g = np.random.default_rng(rng.randrange(2**32))
@@ -424,7 +431,8 @@ def case_api(rng: random.Random, work: Path, tiny: HDRNet):
     elif mutation == "one_frame":
         frames, valid = arr[0], False
     init.setdefault("model", tiny)
-    names = ("frames", "exposures", "only", "length", "scale", "threads", "device", "model")
+    # the refusal must start by naming the argument the mutation broke
+    names = (f"^{_API_ARGUMENT.get(mutation, 'frames')}",)
     want = list(range(t)) if "only" not in kwargs or not valid else kwargs["only"]
 
     def call():
