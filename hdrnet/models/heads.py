@@ -47,7 +47,9 @@ class HeadUNet(nn.Module):
         e2 = self.enc2(e1)
         d1 = self.dec1(torch.cat([upsample_to(e2, e1.shape[-2:]), e1], 1))
         d0 = self.dec0(torch.cat([upsample_to(d1, e0.shape[-2:]), e0], 1))
-        return crop_to(self.out(d0), size)
+        # out in the standard layout: the heads' full-resolution work after it (upsampling,
+        # softmax, tanh on channel slices) has no fast path for channels-last slices
+        return crop_to(self.out(d0), size).contiguous()
 
 
 def _blend(logits: Tensor, candidates: Tensor) -> Tensor:

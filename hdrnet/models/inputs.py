@@ -46,12 +46,13 @@ class Frames:
     """The frames of a window.
 
     Attributes:
-        ldr: codes in [0, 1], (B, N, 3, H, W) or N x (B, 3, H, W).
+        ldr: codes in [0, 1], (B, N, 3, H, W) or N x (B, 3, H, W); the flow CNN reads them
+            only without exposure matching (None where no flows are computed).
         lin: the codes linearised with the camera's response, same layout.
         ev: (B, N) EVs.
     """
 
-    ldr: PerFrame
+    ldr: PerFrame | None
     lin: PerFrame
     ev: Tensor
 
@@ -63,15 +64,18 @@ class Frames:
     @property
     def size(self) -> tuple[int, int]:
         """(H, W) of the frames."""
-        return tuple(_first(self.ldr).shape[-2:])
+        return tuple(_first(self.lin).shape[-2:])
 
     @property
     def device(self) -> torch.device:
-        return _first(self.ldr).device
+        return _first(self.lin).device
 
-    def stacked(self, box: Box | None = None) -> Frames:
-        """The same frames as (B, N, 3, H, W) tensors, cropped to ``box`` if given."""
-        return Frames(stack_window(self.ldr, box), stack_window(self.lin, box), self.ev)
+    def stacked(self, box: Box | None = None, codes: bool = True) -> Frames:
+        """The same frames as (B, N, 3, H, W) tensors, cropped to ``box`` if given;
+        ``codes=False`` leaves the codes out (``ldr`` None: warps, refinement and merge read
+        linear values only, so a stream need not copy its codes into a window)."""
+        ldr = stack_window(self.ldr, box) if codes and self.ldr is not None else None
+        return Frames(ldr, stack_window(self.lin, box), self.ev)
 
 
 @dataclass(frozen=True)

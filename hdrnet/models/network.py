@@ -205,7 +205,7 @@ class HDRNet(nn.Module):
 
             return {"hdr": reconstruct_tiled(self, frames, flows, tile, scales=scales,
                                              ablation=ablation)}
-        out = self.reconstruct(frames.stacked(), flows.stacked(), scales=scales,
+        out = self.reconstruct(frames.stacked(codes=False), flows.stacked(), scales=scales,
                                ablation=ablation)
         return {**out, **levels}
 
@@ -282,7 +282,8 @@ class HDRNet(nn.Module):
 
     def reconstruct(self, frames: Frames, flows: Flows, *, scales: Scales = NATIVE,
                     ablation: Ablation = FULL) -> dict[str, Tensor]:
-        """Warp, fix occlusions, refine and merge a stacked window, given its flows.
+        """Warp, fix occlusions, refine and merge a stacked window, given its flows. Reads the
+        frames' linear values and EVs only (``frames.ldr`` may be None).
 
         Returns:
             dict: ``hdr`` (B, 3, H, W); per missing exposure d = 1..K-1: ``missing`` L

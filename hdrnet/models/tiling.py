@@ -120,7 +120,7 @@ def reconstruct_tiled(net: HDRNet, frames: Frames, flows: Flows, tile: int | Non
     """
     h, w = frames.size
     if tile is None or (h <= tile and w <= tile):
-        return net.reconstruct(frames.stacked(), flows.stacked(), scales=scales,
+        return net.reconstruct(frames.stacked(codes=False), flows.stacked(), scales=scales,
                                ablation=ablation)["hdr"]
     if tile < 1:
         raise ValueError(f"tile must be a positive number of pixels, got {tile}")
@@ -140,7 +140,7 @@ def reconstruct_tiled(net: HDRNet, frames: Frames, flows: Flows, tile: int | Non
         cx0, cx1 = max(cx0 - reach, 0), min(cx1 + reach, w)
         cy0, cx0 = cy0 - cy0 % align, cx0 - cx0 % align
         box = (cy0, cy1, cx0, cx1)
-        part = net.reconstruct(frames.stacked(box), flows.stacked(box), scales=scales,
+        part = net.reconstruct(frames.stacked(box, codes=False), flows.stacked(box), scales=scales,
                                ablation=ablation)["hdr"]
         if out is None:
             out = part.new_empty((*part.shape[:-2], h, w))
