@@ -89,6 +89,7 @@ class EvaluationWriter(Callback):
 
     def _score(self, pred_ev0: Tensor, s: dict, c: int) -> None:
         from hdrnet.io import write_exr
+        from hdrnet.io.outputs import frame_attributes
 
         scene, frame, index = str(s["scene"]), str(s["frame"]), int(s["index"])
         if self._pending and self._pending[-1]["scene"] != scene:
@@ -120,8 +121,8 @@ class EvaluationWriter(Callback):
         self._prev = (scene, index, pred, gt)
         write_exr(self.output / "pred" / scene / f"{frame}.exr", pred, half=False,
                   compression="zip",
-                  attributes={"ev": row["ref_ev"], "frame_index": index, "scene": scene,
-                              "hdr_units": f"dataset units (EV-0 x {scale:.9g})"})
+                  attributes=frame_attributes(index, row["ref_ev"], scene=scene,
+                                              hdr_units=f"dataset units (EV-0 x {scale:.9g})"))
         if not any(r["scene"] == scene for r in self._pending):
             p, g = normalise_pair(pred[None], gt[None])
             image = res.grid_row(s["ldr"][c].float().cpu(), mu_law(p[0]), mu_law(g[0]))
