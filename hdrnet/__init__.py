@@ -6,7 +6,11 @@ only where used, so the network and inference import without Lightning.
 
 __version__ = "0.1.0"
 
-from hdrnet.camera import (  # noqa: E402
+from hdrnet.inference import Reconstructor, load_model, save_weights  # noqa: E402
+from hdrnet.io import InputError, LDRSequence, read_exr, read_ldr, write_exr  # noqa: E402
+from hdrnet.metrics import psnr_l, psnr_t, ssim_t  # noqa: E402
+from hdrnet.models import HDRNet  # noqa: E402
+from hdrnet.photometry import (  # noqa: E402
     expose,
     get_response,
     ldr_to_hdr,
@@ -16,10 +20,6 @@ from hdrnet.camera import (  # noqa: E402
     mu_law,
     normalize_hdr,
 )
-from hdrnet.inference import Reconstructor, load_model, save_weights  # noqa: E402
-from hdrnet.io import InputError, LDRSequence, read_exr, read_ldr, write_exr  # noqa: E402
-from hdrnet.metrics import psnr_l, psnr_t, ssim_t  # noqa: E402
-from hdrnet.models import HDRNet  # noqa: E402
 
 __all__ = [
     "__version__",

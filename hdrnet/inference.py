@@ -23,10 +23,10 @@ import torch
 from torch import Tensor
 
 from hdrnet import validation
-from hdrnet.camera import Response, get_response
 from hdrnet.cycle import check_cycle, window_indices
 from hdrnet.models.inputs import Flows, Frames, Scales
 from hdrnet.models.network import HDRNet
+from hdrnet.photometry import Response, get_response, linearize
 from hdrnet.validation import CheckpointError
 
 __all__ = [
@@ -310,7 +310,7 @@ class Reconstructor:
         if not torch.isfinite(ldr).all():
             raise ValueError("frame holds non-finite values")
         ldr = ldr.clamp(0.0, 1.0)
-        return _Frame(ldr=ldr, lin=response.inverse(ldr),
+        return _Frame(ldr=ldr, lin=linearize(ldr, response),
                       ev=torch.tensor([ev], dtype=torch.float32, device=self.device))
 
     # ------------------------------------------------------------------ conveniences
@@ -324,5 +324,5 @@ class Reconstructor:
         response = get_response(response)
         with torch.inference_mode(), self._autocast():
             ldr = ldr.to(self.device)
-            out = self.net(Frames(ldr, response.inverse(ldr), ev.to(self.device)))
+            out = self.net(Frames(ldr, linearize(ldr, response), ev.to(self.device)))
         return out["hdr"].float().cpu()

@@ -23,9 +23,9 @@ import torch
 from kornia.filters import spatial_gradient
 from torch import Tensor, nn
 
-from hdrnet.camera import mu_law, normalize_hdr, well_exposedness
 from hdrnet.models.network import CANONICAL, HDRNet
 from hdrnet.models.occlusion import occlusion_mask
+from hdrnet.photometry import mu_law, normalize_hdr, well_exposedness
 
 __all__ = ["HDRLoss"]
 

@@ -50,9 +50,9 @@ class ClipChunks(Dataset):
     def __init__(self, input: str, output: str, exposures: Sequence[float] | None = None,
                  exposure_offset: int = 0, response: str = "srgb", num_exposures: int | None = None,
                  overwrite: bool = False, chunk_size: int = 8) -> None:
-        from hdrnet.camera import get_response
         from hdrnet.io import LDRSequence
         from hdrnet.io.outputs import FrameWriter
+        from hdrnet.photometry import get_response
 
         spec = ",".join(str(e) for e in exposures) if exposures is not None else None
         self.seq = LDRSequence(input, exposures=spec, exposure_offset=exposure_offset)

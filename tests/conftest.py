@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 import torch
 
-from hdrnet.camera import expose
 from hdrnet.models import HDRNet
+from hdrnet.photometry import expose
 
 TINY = dict(feature_channels=(8, 12, 16), fusion_channels=(16, 24), max_displacement=2,
             head_channels=(8, 12, 16), flow_scale=1)

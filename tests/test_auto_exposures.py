@@ -6,7 +6,6 @@ import pytest
 import torch
 from conftest import make_clip
 
-from hdrnet.camera import GammaResponse, NoiseModel, SigmoidResponse, SRGBResponse
 from hdrnet.cli.reconstruct import main as reconstruct
 from hdrnet.data.synthetic import CameraParams, SceneConfig, generate_clip, render_exposures
 from hdrnet.exposure_estimation import (
@@ -17,6 +16,7 @@ from hdrnet.exposure_estimation import (
     tone_quantiles,
 )
 from hdrnet.io import InputError, LDRSequence, read_exr, write_ldr
+from hdrnet.photometry import GammaResponse, NoiseModel, SigmoidResponse, SRGBResponse
 
 #: the issue's bar: every gap within 0.1 EV
 GAP_TOLERANCE = 0.1

@@ -16,7 +16,6 @@ import pytest
 import torch
 from conftest import make_clip, tiny_net
 
-from hdrnet.camera import TabulatedResponse, get_response, load_response_table
 from hdrnet.cli.reconstruct import main as reconstruct
 from hdrnet.inference import CheckpointError, Reconstructor, load_model, save_weights
 from hdrnet.io import (
@@ -31,6 +30,7 @@ from hdrnet.io import (
     write_ldr,
 )
 from hdrnet.io.errors import remove_stale_temps
+from hdrnet.photometry import TabulatedResponse, get_response, load_response_table
 
 EVS6 = [-2.0, 1.0] * 3
 

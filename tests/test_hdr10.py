@@ -138,7 +138,9 @@ def test_video_options_refused_up_front(tmp_path, clip_dir, tiny_weights, capsys
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "x.avi" in err[0]
     assert reconstruct(base + ["--video", str(tmp_path / "x.mp4"), "--nits", "-5"]) == 2
-    assert "--nits" in capsys.readouterr().err
+    assert capsys.readouterr().err.strip() == (
+        "hdrnet reconstruct: error: --nits must be a positive number of cd/m² per EV-0 unit, "
+        "got -5.0")
     assert not (tmp_path / "o").exists() or not list((tmp_path / "o").glob("*.exr"))
 
 

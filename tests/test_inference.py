@@ -126,8 +126,10 @@ def test_tampered_checkpoint_is_refused_and_nothing_runs(tmp_path):
     payload.marker = marker
     bad = tmp_path / "bad.pt"
     torch.save({"format": "hdrnet-weights-v1", "net_config": payload}, bad)
-    with pytest.raises(CheckpointError, match="refused"):
+    with pytest.raises(CheckpointError) as refused:
         load_model(bad)
+    assert str(refused.value).startswith(
+        f"{bad}: refused: the file holds objects that are not plain weights")
     assert not marker.exists()
     junk = tmp_path / "junk.pt"
     junk.write_bytes(b"not a checkpoint")
@@ -225,9 +227,11 @@ def test_reconstruct_cli_bad_input_one_clear_line(tmp_path, clip_dir, tiny_weigh
     base = ["--output", str(out), "--model", str(tiny_weights), "--quiet"]
     assert reconstruct([str(tmp_path / "nope"), "--exposures=-2,1"] + base) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "nope" in err[0]
+    assert len(err) == 1 and err[0].startswith(f"hdrnet reconstruct: error: {tmp_path / 'nope'}")
     assert reconstruct([str(clip_dir), "--exposures=1"] + base) == 2
-    assert "exposure" in capsys.readouterr().err
+    assert capsys.readouterr().err.strip() == (
+        f"hdrnet reconstruct: error: {clip_dir}: exposure cycle '1' holds one exposure; "
+        "give at least two distinct EVs such as '-2,1'")
     (clip_dir / "frame_002.png").write_bytes(b"\x89PNG broken")
     assert reconstruct([str(clip_dir), "--exposures=-2,1"] + base) == 2
     err = capsys.readouterr().err.strip().splitlines()

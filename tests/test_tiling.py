@@ -5,10 +5,10 @@ import pytest
 import torch
 from conftest import tiny_net
 
-from hdrnet.camera import get_response
 from hdrnet.inference import AUTO_TILE_PIXELS, Reconstructor
 from hdrnet.models.inputs import Flows, Frames, Scales
 from hdrnet.models.tiling import alignment, context_margin, reconstruct_tiled, tile_boxes
+from hdrnet.photometry import get_response
 
 #: tiled vs untiled, relative to max(|HDR|, 0.01): float rounding of different-size
 #: convolutions only (the margins cover the receptive field and the motion); the shipped model

@@ -3,6 +3,7 @@ every loss term, ``hdrnet test`` runs from its checkpoint, checkpoints load with
 weights_only=True, a 2-process DDP fit works, and configs that cannot work fail clearly."""
 
 import csv
+import math
 import os
 import subprocess
 import sys
@@ -48,7 +49,7 @@ def test_fit_writes_metrics_with_every_term(fitted):
     for metric in ("psnr_t", "psnr_l", "ssim_t", "epe"):
         assert f"val/{metric}" in cols
     vals = [float(r["train/loss"]) for r in rows if r.get("train/loss")]
-    assert vals and all(v == v for v in vals)  # finite, logged every step
+    assert vals and all(math.isfinite(v) for v in vals)  # finite, logged every step
     assert "tensorboard" not in (res.stderr + res.stdout).lower()
 
 
@@ -81,13 +82,14 @@ def test_checkpoint_for_other_exposure_count_is_refused(fitted):
     res = _hdrnet("test", "-c", str(TINY), "--data.exposures", "[-2.0, 0.0, 2.0]",
                   "--ckpt_path", str(ckpt), cwd=work)
     assert res.returncode != 0
-    assert "2 exposures" in res.stderr and "3" in res.stderr
+    assert res.stderr.strip() == (f"hdrnet test: error: {ckpt}: checkpoint is for 2 exposures "
+                                  "but the network is built for 3")
 
 
 def test_bad_exposure_pattern_is_a_clear_error(tmp_path):
     res = _hdrnet("fit", "-c", str(TINY), "--data.exposures", "[1.0]", cwd=tmp_path)
     assert res.returncode != 0
-    assert "exposure" in res.stderr.lower()
+    assert "hdrnet fit: error: num_exposures must be 2 or 3, got 1" in res.stderr
 
 
 @pytest.mark.slow

@@ -25,7 +25,7 @@ from hdrnet.cli.parsing import (
     power_of_two,
     real,
 )
-from hdrnet.photometry import get_response, mu_law, normalize_hdr
+from hdrnet.photometry import get_response, tonemapped
 
 __all__ = ["build_parser", "main", "tone_map_preview", "write_preview_video"]
 
@@ -75,7 +75,7 @@ def build_parser() -> CommandParser:
 
 def tone_map_preview(hdr: torch.Tensor, ev_min: float) -> np.ndarray:
     """The metrics' μ-law tone map of (3, H, W) HDR as an (H, W, 3) uint8 image."""
-    t = mu_law(normalize_hdr(hdr, ev_min))
+    t = tonemapped(hdr, ev_min)
     return (t.clamp(0, 1).permute(1, 2, 0).numpy() * 255.0 + 0.5).astype(np.uint8)
 
 

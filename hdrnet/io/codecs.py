@@ -37,9 +37,6 @@ from hdrnet.io.errors import InputError, atomic_path
 __all__ = ["CODECS", "IMAGE_EXTENSIONS", "MAX_FRAME_PIXELS", "Codec", "FrameInfo", "codec_for",
            "is_frame_file_name", "probe_ldr", "read_ldr", "write_ldr"]
 
-# exr.py's names for the shared helpers
-_describe, _to_hwc = describe, to_hwc
-
 #: the frame codecs, in the order their extensions are listed
 CODECS: tuple[Codec, ...] = (png.CODEC, tiff.CODEC, jpeg.CODEC)
 _BY_EXTENSION = {ext: codec for codec in CODECS for ext in codec.extensions}

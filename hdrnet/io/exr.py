@@ -18,7 +18,7 @@ import numpy as np
 import OpenEXR
 import torch
 
-from hdrnet.io.codecs import _describe, _to_hwc
+from hdrnet.io.codec_base import describe, to_hwc
 from hdrnet.io.errors import InputError, atomic_path
 from hdrnet.io.native import native_stderr_captured
 
@@ -123,7 +123,7 @@ def write_exr(
     if key not in COMPRESSIONS:
         raise InputError(path, f"unknown EXR compression {compression!r}; "
                                f"use {', '.join(COMPRESSIONS)}")
-    arr = _to_hwc(image, path)
+    arr = to_hwc(image, path)
     finite = np.isfinite(arr)
     if not finite.all():
         bad = int(arr.size - finite.sum())
@@ -144,7 +144,7 @@ def write_exr(
             # a bytes path: a file name that is not UTF-8 cannot pass OpenEXR as str
             OpenEXR.File(header, {"RGB": pixels}).write(os.fsencode(tmp))
         except Exception as exc:  # noqa: BLE001 - OpenEXR raises RuntimeError on I/O errors
-            raise InputError(path, f"cannot write the EXR ({_describe(exc)})") from None
+            raise InputError(path, f"cannot write the EXR ({describe(exc)})") from None
     return path
 
 
@@ -186,7 +186,7 @@ def read_exr(path: str | os.PathLike[str]) -> tuple[np.ndarray, dict[str, Any]]:
             channels = dict(exr.channels())
     except Exception as exc:  # noqa: BLE001 - any decoder failure is a bad file
         raise InputError(
-            path, f"cannot read the EXR; the file is corrupt or truncated ({_describe(exc)})"
+            path, f"cannot read the EXR; the file is corrupt or truncated ({describe(exc)})"
         ) from None
     if {"R", "G", "B"} <= channels.keys():
         planes = [channels[c] for c in "RGB"]

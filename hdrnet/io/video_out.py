@@ -34,8 +34,8 @@ from typing import Iterable, Iterator
 import numpy as np
 import torch
 
-from hdrnet.camera import SRGBResponse
 from hdrnet.io.errors import InputError, atomic_path
+from hdrnet.photometry import SRGBResponse
 
 __all__ = [
     "DEFAULT_NITS",

@@ -16,7 +16,6 @@ from __future__ import annotations
 import torch
 from torch import Tensor, nn
 
-from hdrnet.camera import GammaResponse, hat_weight
 from hdrnet.cycle import frames_per_sample, group_offsets
 from hdrnet.models.flow_net import MultiExposureFlowNet
 from hdrnet.models.heads import MergeHead, RefineHead
@@ -25,6 +24,7 @@ from hdrnet.models.layers import crop_to, downsample, pad_to_multiple
 from hdrnet.models.occlusion import fill_occlusions, occlusion_mask
 from hdrnet.models.unseen import fill_unseen, unseen_fields
 from hdrnet.models.warp import backward_warp, resize_flow
+from hdrnet.photometry import GammaResponse, hat_weight
 
 __all__ = ["HDRNet", "CANONICAL", "group_offsets", "Frames", "Flows", "Scales", "Ablation"]
 
