@@ -30,14 +30,14 @@ Seeds: sample i of a dataset with seed s is generated from ``s * SEED_STRIDE + i
 samples are reproducible in any order and in any worker, and datasets with different seeds
 never share a sample (for fewer than :data:`SEED_STRIDE` samples).
 
-Modules, one job each: :mod:`~hdrnet.data.datasets.cycle` (the exposure cycle),
+Modules, one job each (the exposure cycle itself is :mod:`hdrnet.cycle`):
 :mod:`~hdrnet.data.datasets.sample` (sample assembly, flips, the seeded base),
 :mod:`~hdrnet.data.datasets.synthetic_video`, :mod:`~hdrnet.data.datasets.hdr_folder`,
 :mod:`~hdrnet.data.datasets.ldr_clips` and :mod:`~hdrnet.data.datasets.cache` (one dataset each).
 """
 
+from hdrnet.cycle import exposure_cycle, frames_per_sample, oracle_exposures
 from hdrnet.data.datasets.cache import CachedDataset
-from hdrnet.data.datasets.cycle import exposure_cycle, frames_per_sample, oracle_exposures
 from hdrnet.data.datasets.hdr_folder import HDRFolderDataset
 from hdrnet.data.datasets.ldr_clips import LDRClipDataset
 from hdrnet.data.datasets.sample import SEED_STRIDE, flip_rotate, make_sample

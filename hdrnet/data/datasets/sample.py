@@ -10,7 +10,7 @@ import torch
 from torch import Tensor
 from torch.utils.data import Dataset
 
-from hdrnet.data.datasets.cycle import _check_exposures, exposure_cycle, oracle_exposures
+from hdrnet.cycle import check_exposures, exposure_cycle, oracle_exposures
 from hdrnet.data.synthetic import CameraParams, render_exposures
 from hdrnet.photometry import linearize
 
@@ -144,7 +144,7 @@ class _SeededDataset(Dataset):
         if seed < 0:
             raise ValueError(f"seed must be >= 0, got {seed}")
         self.num_samples = int(num_samples)
-        self.exposures = _check_exposures(exposures)
+        self.exposures = check_exposures(exposures)
         self.seed = int(seed)
 
     @property

@@ -9,7 +9,7 @@ from dataclasses import replace
 import torch
 from torch import Tensor
 
-from hdrnet.data.datasets.cycle import frames_per_sample
+from hdrnet.cycle import frames_per_sample
 from hdrnet.data.datasets.sample import _check_size, _random_flip_rotate, _SeededDataset, make_sample
 from hdrnet.data.synthetic import SceneConfig, generate_clip, random_camera
 

@@ -38,7 +38,7 @@ import torch
 from torch import Tensor
 from torch.utils.data import Dataset
 
-from hdrnet.inference import window_indices
+from hdrnet.cycle import window_indices
 from hdrnet.models.network import MIN_SIZE
 from hdrnet.photometry import Response, linearize
 
