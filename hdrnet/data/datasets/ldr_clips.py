@@ -20,7 +20,7 @@ def _is_sequence(folder: Path) -> bool:
 
 
 class LDRClipDataset(Dataset):
-    """Real (or :mod:`hdrnet.data.synth_cli`-written) alternating-exposure LDR clips with HDR
+    """Real (or ``hdrnet synth``-written) alternating-exposure LDR clips with HDR
     ground truth, for evaluation.
 
     ``root`` is a sequence, or holds sequence sub-folders. A sequence folder has a ``gt/``
