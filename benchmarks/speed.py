@@ -207,19 +207,26 @@ def main(argv: list[str] | None = None) -> int:
                   f"{res['achieved_gflops']:.1f} GFLOP/s of {res['matmul_peak_gflops']:.0f}; "
                   "peak RSS after each frame (GB): "
                   + " ".join(f"{v:.2f}" for v in res["peak_rss_gb_by_frame"]))
-    where = (f"{args.device}, {args.threads} threads, {_cpu_name()}" if args.device == "cpu"
-             else args.device)
+    if args.device == "cpu":
+        where = f"{args.device}, {args.threads} threads, {_cpu_name()}"
+    else:
+        import torch
+
+        where = f"{args.device} ({torch.cuda.get_device_name(args.device)}), {args.precision}"
     lines = [
         f"Machine: {where}; torch {__import__('torch').__version__}.",
         "",
-        "| size | exposures | s/frame (median) | min | peak RSS (GB) | GFLOP/frame | "
-        "achieved GFLOP/s | matmul peak GFLOP/s | flow, heads run at | tiles | weights |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "| size | exposures | s/frame (median) | fps | min | peak RSS (GB) | peak GPU (GB) | "
+        "GFLOP/frame | achieved GFLOP/s | matmul peak GFLOP/s | flow, heads run at | tiles | "
+        "weights |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in results:
         lines.append(
             f"| {r['size']} ({r['width']}x{r['height']}) | {r['exposures']} | "
-            f"{r['median_s']:.3f} | {r['min_s']:.3f} | {r['peak_rss_gb']:.2f} | "
+            f"{r['median_s']:.3f} | {1.0 / r['median_s']:.1f} | {r['min_s']:.3f} | "
+            f"{r['peak_rss_gb']:.2f} | "
+            + (f"{r['peak_gpu_gb']:.2f}" if "peak_gpu_gb" in r else "–") + " | "
             f"{r['gflop_per_frame']:.1f} | {r['achieved_gflops']:.1f} | "
             f"{r['matmul_peak_gflops']:.0f} | 1/{r['flow_res']}, 1/{r['head_res']} | "
             f"{r['tile'] or 'none'} | {r['weights']} |")

@@ -161,7 +161,8 @@ class Reconstructor:
             None picks :func:`auto_scale` per frame size.
         tile: warps, refinement and merge run on tiles of at most this side (plus margins,
             :mod:`hdrnet.models.tiling`) so that memory does not grow with the frame; 0 never tiles;
-            None (default) tiles frames larger than AUTO_TILE_PIXELS with DEFAULT_TILE.
+            None (default) tiles frames larger than AUTO_TILE_PIXELS with DEFAULT_TILE on the
+            CPU and never on a GPU (a 4K frame untiled needs about 9 GB there).
     """
 
     def __init__(self, model: HDRNet | str | Path | None = None, num_exposures: int = 2,
@@ -290,8 +291,9 @@ class Reconstructor:
 
     def _tile(self, height: int, width: int) -> int | None:
         """Tile side for a frame size (None: untiled)."""
-        if self.tile is None:
-            return DEFAULT_TILE if height * width > AUTO_TILE_PIXELS else None
+        if self.tile is None:  # bounded host memory on the CPU; a GPU runs whole frames
+            big = height * width > AUTO_TILE_PIXELS and self.device.type == "cpu"
+            return DEFAULT_TILE if big else None
         return self.tile or None
 
     def _load(self, frame: np.ndarray | Tensor, ev: float, response: Response) -> _Frame:
