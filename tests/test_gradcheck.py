@@ -247,7 +247,10 @@ def test_untrained_hdrnet_with_zero_flow_is_the_classical_merge(ev_ref: float) -
     cand_evs = torch.tensor([[ev_ref, ev_nb, ev_nb, ev_nb]])
     vis = torch.cat([torch.ones(1, 2, 1, 32, 32), 1.0 - occ[:, 0]], 1)
     want = _classical(codes, cand_evs, vis)
-    assert torch.allclose(out["hdr"], want, rtol=1e-5, atol=1e-7)
+    # the network takes the candidates' HDR from their linear values where it has them, the
+    # classical merge decodes their codes: the canonical curve's round trip is exact to 1e-6 in
+    # linear values (its offset at 0, float32 rounding), 4e-6 in EV-0 units at EV -2
+    assert torch.allclose(out["hdr"], want, rtol=1e-5, atol=5e-6)
     # and merge_candidates alone gives the same on those candidates
     with torch.no_grad():
         direct = net.merge_candidates(lin[:, 1], evs[:, 1], missing, warped[:, :, 0],

@@ -21,9 +21,9 @@ from hdrnet.models.flow_net import MultiExposureFlowNet
 from hdrnet.models.heads import MergeHead, RefineHead
 from hdrnet.models.inputs import Ablation, Flows, Frames, Scales
 from hdrnet.models.layers import crop_to, downsample, pad_to_multiple
-from hdrnet.models.occlusion import fill_occlusions, occlusion_mask
+from hdrnet.models.occlusion import fill_occlusions, warp_with_mask
 from hdrnet.models.unseen import fill_unseen, unseen_fields
-from hdrnet.models.warp import backward_warp, resize_flow
+from hdrnet.models.warp import resize_flow
 from hdrnet.photometry import GammaResponse, hat_weight
 
 __all__ = ["HDRNet", "CANONICAL", "group_offsets", "Frames", "Flows", "Scales", "Ablation"]
@@ -325,10 +325,10 @@ class HDRNet(nn.Module):
                 rows = slice(g * b, (g + 1) * b)
                 flow_ref_to[:, i], flow_ref_to[:, j] = fa[rows], fb[rows]
                 flow_to_ref[:, i], flow_to_ref[:, j] = fa_back[rows], fb_back[rows]
-        occ_a = occlusion_mask(fa, fa_back)  # [kB, 1, H, W]
-        occ_b = occlusion_mask(fb, fb_back)
-        warp_a = backward_warp(grp(lin, ia), fa)  # linear exposure of the missing EV
-        warp_b = backward_warp(grp(lin, ib), fb)
+        # the neighbours' linear values (the missing exposure) warped onto the reference, and
+        # their occlusion masks [kB, 1, H, W]
+        warp_a, occ_a = warp_with_mask(grp(lin, ia), fa, fa_back)
+        warp_b, occ_b = warp_with_mask(grp(lin, ib), fb, fb_back)
         if self.occlusion_fixing and ablation.occlusion_fixing:
             warp_a, warp_b = fill_occlusions(warp_a, warp_b, occ_a, occ_b)
         else:
@@ -348,7 +348,8 @@ class HDRNet(nn.Module):
         hdr = self.merge_candidates(lin[:, c], ev_ref, per_group(missing), per_group(code_a),
                                     per_group(code_b), per_group(occ_a), per_group(occ_b),
                                     per_group(ev_k), learned=ablation.learned_merge,
-                                    scale=self.merge.scale * scales.heads)
+                                    scale=self.merge.scale * scales.heads,
+                                    linear=(per_group(warp_a), per_group(warp_b)))
         return {
             "hdr": hdr,
             "missing": per_group(missing),
@@ -362,17 +363,24 @@ class HDRNet(nn.Module):
 
     def merge_candidates(self, ref_lin: Tensor, ev_ref: Tensor, missing: Tensor, code_a: Tensor,
                          code_b: Tensor, occ_a: Tensor, occ_b: Tensor, ev_k: Tensor, *,
-                         learned: bool = True, scale: int | None = None) -> Tensor:
+                         learned: bool = True, scale: int | None = None,
+                         linear: tuple[Tensor, Tensor] | None = None) -> Tensor:
         """Merge head over the candidates [ref, L_1..L_k, warps a_1..a_k, b_1..b_k].
 
         Shapes: ref_lin (B, 3, H, W), ev_ref (B,), the rest (B, k, C, H, W) and ev_k (B, k).
         ``learned=False`` merges with the prior alone (a hat-weighted merge); ``scale`` is the
-        head's resolution divisor (default its own).
+        head's resolution divisor (default its own). ``linear``: the warps' linear values
+        (B, k, 3, H, W) each, whose codes ``code_a``, ``code_b`` are; given, the candidates'
+        HDR comes from them instead of decoding the codes again.
         """
         ref_code = CANONICAL.forward(ref_lin)
         codes = torch.cat([ref_code.unsqueeze(1), missing, code_a, code_b], 1)  # [B, M, 3, H, W]
         evs = torch.cat([ev_ref.unsqueeze(1), ev_k, ev_k, ev_k], 1)  # [B, M]
-        hdrs = CANONICAL.inverse(codes) * torch.exp2(-evs).view(*evs.shape, 1, 1, 1)
+        if linear is None:
+            lins = CANONICAL.inverse(codes)
+        else:  # no code -> linear round trip for the values that are linear already
+            lins = torch.cat([ref_lin.unsqueeze(1), CANONICAL.inverse(missing), *linear], 1)
+        hdrs = lins * torch.exp2(-evs).view(*evs.shape, 1, 1, 1)
         vis = torch.cat([torch.ones_like(occ_a[:, :1]), torch.ones_like(occ_a),
                          1.0 - occ_a, 1.0 - occ_b], 1)  # [B, M, 1, H, W]
         darkness = torch.exp2(-DARK_TIE_SHARPNESS * (evs - evs.amin(1, keepdim=True)))
