@@ -80,14 +80,16 @@ def dis_flows(sample: dict) -> tuple[torch.Tensor, torch.Tensor]:
 
 
 @torch.no_grad()
-def oracle_hdr(net: HDRNet, sample: dict) -> torch.Tensor:
-    """The same merge with the true missing exposure(s), perfectly aligned, nothing occluded."""
+def oracle_hdr(net: HDRNet, sample: dict, scales: Scales = Scales()) -> torch.Tensor:
+    """The same merge with the true missing exposure(s), perfectly aligned, nothing occluded,
+    its head at the resolution ``scales`` gives it."""
     lin, ev = sample["lin"][None], sample["ev"][None]
     c = lin.shape[1] // 2
     code = CANONICAL.forward(sample["oracle_lin"][None])  # [1, k, 3, H, W]
     zeros = torch.zeros_like(code[:, :, :1])
     return net.merge_candidates(lin[:, c], ev[:, c], code, code, code, zeros, zeros,
-                                sample["oracle_ev"][None])
+                                sample["oracle_ev"][None],
+                                scale=net.merge.scale * scales.heads)
 
 
 #: ablation rows -> the part of the graph they switch off (no_refinement: the refinement head's
@@ -105,7 +107,7 @@ def run_method(net: HDRNet, sample: dict, method: str, scales: Scales = Scales()
     ldr = frames.ldr
     c = ldr.shape[1] // 2
     if method == "oracle":
-        return oracle_hdr(net, sample)[0], None
+        return oracle_hdr(net, sample, scales)[0], None
     if method in ("hdrnet", "cnn_only"):
         out = net(frames, scales=scales)
     elif method in ABLATIONS:  # the network with one part switched off

@@ -81,12 +81,16 @@ class HDRLoss(nn.Module):
     def needs_flow_levels(self) -> bool:
         return self.weights["flow"] > 0
 
-    def forward(self, out: dict, batch: dict, net: HDRNet) -> dict[str, Tensor]:
+    def forward(self, out: dict, batch: dict, net: HDRNet, flow_scale: int | None = None
+                ) -> dict[str, Tensor]:
         """Args:
             out: the network's outputs (see :meth:`HDRNet.reconstruct`).
             batch: the data (``ldr``, ``lin``, ``ev``, ``hdr``; optionally ``oracle_lin``,
                 ``flow_ref_to``, ``flow_to_ref``, ``occ_ref_to``, ``has_flow``).
             net: the network, whose flow CNN measures the E_c motion term.
+            flow_scale: the flow CNN's resolution divisor in the step that made ``out``
+                (default the network's own); the E_c motion term measures at
+                ``ec_motion_scale`` times it.
         """
         terms: dict[str, Tensor] = {}
         ev_min = batch["ev"].amin(1)
@@ -102,7 +106,7 @@ class HDRLoss(nn.Module):
             terms["missing"] = (flat - target).abs().mean()
         terms["ec_grad"] = self._ec_grad(out["ref_matched"].flatten(0, 1), flat)
         if self.weights["ec_motion"] > 0:
-            terms["ec_motion"] = self._ec_motion(out, batch, net)
+            terms["ec_motion"] = self._ec_motion(out, batch, net, flow_scale or net.flow_scale)
         terms["et"] = self._et(out)
         if self.needs_flow_levels and "flow_levels_ref_to" in out and "flow_ref_to" in batch:
             terms["flow"] = self._flow(out, batch)
@@ -119,7 +123,7 @@ class HDRLoss(nn.Module):
         d = (g_ref - g_l).pow(2).sum(2)  # [B, 3, H, W]
         return (alpha * d).mean()
 
-    def _ec_motion(self, out: dict, batch: dict, net: HDRNet) -> Tensor:
+    def _ec_motion(self, out: dict, batch: dict, net: HDRNet, flow_scale: int) -> Tensor:
         """β m(F_n, L): the flow CNN between the reference and L should find no motion."""
         b, k = out["missing_ev"].shape
         c = batch["ev"].shape[1] // 2
@@ -133,7 +137,7 @@ class HDRLoss(nn.Module):
         # term moves L towards the reference and cannot teach the CNN to report no motion
         with _frozen(net.flow_net):
             f_rl, f_lr, _ = net.pair_flows(lin_ref, ev_ref, ldr_ref, lin_l, ev_l, code_l,
-                                           flow_scale=net.flow_scale * self.ec_motion_scale)
+                                           flow_scale=flow_scale * self.ec_motion_scale)
         beta = (1.0 - occlusion_mask(f_rl, f_lr)).detach()
         return (beta * _charbonnier(f_rl).sum(1, keepdim=True)).mean()
 

@@ -127,8 +127,9 @@ class HDRVideoModule(L.LightningModule):
     def _step(self, batch: dict, stage: str) -> torch.Tensor:
         want_levels = self.loss.needs_flow_levels and "flow_ref_to" in batch
         frames = Frames.of(batch)
-        out = self.net(frames, scales=self.scales_for(frames, stage), flow_levels=want_levels)
-        terms = self.loss(out, batch, self.net)
+        scales = self.scales_for(frames, stage)
+        out = self.net(frames, scales=scales, flow_levels=want_levels)
+        terms = self.loss(out, batch, self.net, flow_scale=self.net.flow_scale * scales.flow)
         bs = batch["ldr"].shape[0]
         on_step = stage == "train"
         self.log_dict({f"{stage}/{k}": v.detach() for k, v in terms.items() if k != "loss"},
@@ -160,6 +161,9 @@ class HDRVideoModule(L.LightningModule):
     def on_predict_start(self) -> None:
         from hdrnet.inference import Reconstructor
 
+        if any(p.dtype != torch.float32 for p in self.net.parameters()):
+            raise ValueError("hdrnet predict runs the network in float32: use "
+                             "--trainer.precision 32 (or 16-mixed / bf16-mixed on CUDA)")
         scale = None if self.test_scale == "auto" else 1
         self._reconstructor = Reconstructor(self.net, device=self.device, scale=scale)
 

@@ -43,8 +43,10 @@ class ClipChunks(Dataset):
     """One chunk of frames still to be written per item.
 
     An item: ``ldr`` (F, 3, H, W) codes of frames ``first`` .. ``first`` + F - 1, ``refs`` the
-    frames to reconstruct from them, ``exposures`` (T,) every frame's EV, ``length`` T, the
-    ``response`` spec, and per reference its ``source`` frame path.
+    frames to reconstruct from them, ``exposures`` (F,) those frames' EVs, the ``response``
+    spec, and per reference its ``source`` frame path. The F frames hold every window of the
+    references (:func:`hdrnet.cycle.window_indices`) and reach a clip end wherever a window
+    does, so the chunk streamed as a clip of its own gives the clip's windows.
     """
 
     def __init__(self, input: str, output: str, exposures: Sequence[float] | None = None,
@@ -76,8 +78,9 @@ class ClipChunks(Dataset):
         first, last = min(needed + refs), max(needed + refs)
         ldr = torch.stack([torch.from_numpy(np.ascontiguousarray(self.seq[i])).permute(2, 0, 1)
                            for i in range(first, last + 1)]).float()
-        return {"ldr": ldr, "first": first, "length": total, "refs": torch.tensor(refs),
-                "exposures": torch.tensor([float(e) for e in self.seq.exposures]),
+        return {"ldr": ldr, "first": first, "refs": torch.tensor(refs),
+                "exposures": torch.tensor([float(e) for e in
+                                           self.seq.exposures[first:last + 1]]),
                 "response": self.response,
                 "source": [str(self.seq.paths[n]) for n in refs]}
 
@@ -99,14 +102,13 @@ def predict_chunk(reconstructor: Any, batch: dict) -> dict[str, Any]:
     """Stream one chunk (a loader batch of one) -> ``hdr`` (R, 3, H, W) and per-reference
     ``index``, ``ev``, ``source``."""
     chunk = _unbatch(batch)
-    first, length = int(chunk["first"]), int(chunk["length"])
+    first = int(chunk["first"])
     refs = [int(n) for n in chunk["refs"]]
-    frames = chunk["ldr"]
-    evs = [float(e) for e in chunk["exposures"]]
-    hdrs = [hdr for _, hdr in reconstructor.stream(lambda i: frames[i - first], evs,
-                                                   chunk["response"], length=length,
-                                                   only=refs)]
-    return {"hdr": torch.stack(hdrs), "index": refs, "ev": [evs[n] for n in refs],
+    frames = chunk["ldr"]  # the chunk is streamed as a clip of its own: local indices
+    evs = chunk["exposures"].tolist()
+    local = [n - first for n in refs]
+    hdrs = [hdr for _, hdr in reconstructor.stream(frames, evs, chunk["response"], only=local)]
+    return {"hdr": torch.stack(hdrs), "index": refs, "ev": [evs[i] for i in local],
             "source": chunk["source"]}
 
 
@@ -133,6 +135,9 @@ class ClipPredictDataModule(L.LightningDataModule):
             raise ValueError(f"data.chunk_size must be a positive number of frames, "
                              f"got {chunk_size!r}")
         self.input, self.output = input, output
+        #: the cycle as given (None: the input's sidecar); ``exposures`` becomes the clip's
+        #: distinct EVs after ``setup`` (what the module checks its exposure count against)
+        self.cycle = exposures
         self.exposures = exposures
         self.exposure_offset = exposure_offset
         self.response = response
@@ -141,7 +146,7 @@ class ClipPredictDataModule(L.LightningDataModule):
         self.dataset: ClipChunks | None = None
 
     def setup(self, stage: str) -> None:
-        self.dataset = ClipChunks(self.input, self.output, self.exposures, self.exposure_offset,
+        self.dataset = ClipChunks(self.input, self.output, self.cycle, self.exposure_offset,
                                   self.response, overwrite=self.overwrite,
                                   chunk_size=self.chunk_size)
         self.exposures = sorted(set(self.dataset.seq.exposures))
@@ -167,15 +172,19 @@ class HDRPredictionWriter(BasePredictionWriter):
     def __init__(self, half: bool = True, compression: str = "piz") -> None:
         super().__init__(write_interval="batch")
         self.half, self.compression = half, compression
+        self._writer: Any = None
+
+    def on_predict_start(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        from hdrnet.io.outputs import FrameWriter
+
+        dataset = trainer.datamodule.dataset
+        self._writer = FrameWriter(dataset.writer.output, dataset.seq.names, dataset.seq.path,
+                                   half=self.half, compression=self.compression)
 
     def write_on_batch_end(self, trainer: L.Trainer, pl_module: L.LightningModule,
                            prediction: Any, batch_indices: Any, batch: Any, batch_idx: int,
                            dataloader_idx: int = 0) -> None:
-        from hdrnet.io.outputs import FrameWriter
-
-        dataset = trainer.datamodule.dataset
-        writer = FrameWriter(dataset.writer.output, dataset.seq.names, dataset.seq.path,
-                             half=self.half, compression=self.compression)
+        writer = self._writer
         for r, hdr in enumerate(prediction["hdr"]):
             writer.write(int(prediction["index"][r]), hdr, float(prediction["ev"][r]),
                          prediction["source"][r])

@@ -34,6 +34,15 @@ def test_output_shapes_odd_sizes(k):
     assert (out["hdr"] >= 0).all() and torch.isfinite(out["hdr"]).all()
 
 
+def test_forward_takes_a_frames_window():
+    net = HDRNet(num_exposures=2, **TINY)
+    ldr, ev, lin = _window(2)
+    with pytest.raises(ValueError, match="^forward takes a Frames"):
+        net(ldr)
+    with pytest.raises(ValueError, match="^frames.ldr is None"):
+        net(Frames(None, lin, ev))
+
+
 def test_wrong_frame_count_and_small_frames_refused():
     net = HDRNet(num_exposures=2, **TINY)
     ldr, ev, lin = _window(3)

@@ -56,9 +56,12 @@ def test_predict_equals_reconstruct_and_computes_each_flow_once_per_chunk(
     streamed = Reconstructor(net).reconstruct(seq, evs, "srgb")
     stream_calls = len(calls)
     calls.clear()
-    # one chunk: the same flows as one stream, each computed once
+    # one chunk: the same flows as one stream, each computed once; for 2 exposures that is the
+    # 6 adjacent pairs and the 3 same-exposure pairs around the bright references 1, 3, 5
     whole = _predict(clip, tmp_path / "one", 7, net, cycle)
     assert len(calls) == stream_calls
+    if k == 2:
+        assert stream_calls == 9
     assert sorted(whole) == list(range(7))
     for n in range(7):
         torch.testing.assert_close(whole[n], streamed[n], rtol=0, atol=0)
@@ -71,6 +74,8 @@ def test_predict_equals_reconstruct_and_computes_each_flow_once_per_chunk(
         list(Reconstructor(net).stream(seq, evs, "srgb", only=refs))
         per_chunk.append(len(calls) - calls_before)
     assert len(calls) == 2 * sum(per_chunk)  # predict's calls, then the same again above
+    if k == 2:  # frames 0-3: 3 adjacent + (0, 2); 2-6: 4 + (2, 4), (4, 6); 5-6: (5, 6)
+        assert per_chunk == [4, 6, 1]
     for n in range(7):
         torch.testing.assert_close(chunked[n], streamed[n], rtol=0, atol=0)
 
@@ -91,3 +96,15 @@ def test_predict_writes_only_missing_frames(tmp_path, one_thread):
     (out / "frame_003.exr").unlink()
     again = _predict(clip, out, 2, net)
     assert sorted(again) == [3]
+    torch.testing.assert_close(again[3], first[3], rtol=0, atol=0)  # a resumed frame is the same
+
+
+def test_predict_refuses_half_weights(tmp_path):
+    clip = tmp_path / "clip"
+    make_clip(clip, frames=3)
+    module = HDRVideoModule(tiny_net().half())
+    trainer = L.Trainer(accelerator="cpu", logger=False, enable_progress_bar=False,
+                        enable_model_summary=False)
+    dm = ClipPredictDataModule(str(clip), str(tmp_path / "out"), exposures=[-2.0, 1.0])
+    with pytest.raises(ValueError, match="^hdrnet predict runs the network in float32"):
+        trainer.predict(module, datamodule=dm, return_predictions=True)

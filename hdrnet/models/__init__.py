@@ -3,6 +3,7 @@
 from hdrnet.models.correlation import Correlation, correlation
 from hdrnet.models.flow_net import MultiExposureFlowNet
 from hdrnet.models.heads import MergeHead, RefineHead
+from hdrnet.models.inputs import Ablation, Flows, Frames, Scales
 from hdrnet.models.network import HDRNet
 from hdrnet.models.occlusion import fill_occlusions, occlusion_mask
 from hdrnet.models.warp import backward_warp, resize_flow
@@ -14,6 +15,10 @@ __all__ = [
     "MergeHead",
     "RefineHead",
     "HDRNet",
+    "Frames",
+    "Flows",
+    "Scales",
+    "Ablation",
     "fill_occlusions",
     "occlusion_mask",
     "backward_warp",

@@ -46,8 +46,8 @@ class Frames:
     """The frames of a window.
 
     Attributes:
-        ldr: codes in [0, 1], (B, N, 3, H, W) or N x (B, 3, H, W); the flow CNN reads them
-            only without exposure matching (None where no flows are computed).
+        ldr: codes in [0, 1], (B, N, 3, H, W) or N x (B, 3, H, W); needed where the flows are
+            computed (None where they are given: warps, refinement and merge read ``lin``).
         lin: the codes linearised with the camera's response, same layout.
         ev: (B, N) EVs.
     """

@@ -193,8 +193,14 @@ class HDRNet(nn.Module):
             dict with ``hdr`` (B, 3, H, W) in EV-0 units and the intermediate results of
             :meth:`reconstruct`.
         """
+        if not isinstance(frames, Frames):
+            raise ValueError(f"forward takes a Frames(ldr, lin, ev) window, got "
+                             f"{type(frames).__name__} (hdrnet.models.Frames)")
         levels: dict[str, list[Tensor]] = {}
         if flows is None:
+            if frames.ldr is None:
+                raise ValueError("frames.ldr is None: the flow CNN needs the codes (pass them, "
+                                 "or pass flows)")
             frames = frames.stacked()
             self.check_inputs(frames)
             flows, levels = self.window_flows(frames, scales, ablation, flow_levels)
