@@ -170,6 +170,9 @@ def test_ablations_change_the_output_and_leave_the_network_alone():
         # nothing of the network changed: the same call gives the same output
         torch.testing.assert_close(net(Frames.of(batch))["hdr"], full, rtol=0, atol=0)
     assert net.config == config and net.flow_scale == 1 and net.refine.scale == 2
+    for name in ("flow_scale", "unseen_fill", "refinement", "occlusion_fixing"):
+        with pytest.raises(AttributeError):  # configuration is read-only
+            setattr(net, name, 4)
     assert all(torch.equal(v, before[k]) for k, v in net.state_dict().items())
 
 

@@ -103,22 +103,42 @@ class HDRNet(nn.Module):
             "refinement": bool(refinement),
             "unseen_fill": bool(unseen_fill),
         }
-        self.num_exposures = num_exposures
-        self.flow_scale = flow_scale
-        self.exposure_matched = exposure_matched
-        self.occlusion_fixing = occlusion_fixing
-        self.refinement = refinement
-        self.unseen_fill = unseen_fill
         self.flow_net = MultiExposureFlowNet(tuple(feature_channels), tuple(fusion_channels),
                                              max_displacement)
         self.refine = RefineHead(head_scale, tuple(head_channels))
         self.merge = MergeHead(num_exposures, head_scale, tuple(head_channels))
 
-    # ------------------------------------------------------------------ properties
+    # ------------------------------------------------------------------ configuration
+    # read-only views of ``config`` (saved with the weights): a call changes resolution and
+    # parts with ``scales`` / ``ablation``, never the network
+    @property
+    def num_exposures(self) -> int:
+        return self.config["num_exposures"]
+
+    @property
+    def flow_scale(self) -> int:
+        """The flow CNN runs at 1/flow_scale of the frame (times ``Scales.flow``)."""
+        return self.config["flow_scale"]
+
+    @property
+    def exposure_matched(self) -> bool:
+        return self.config["exposure_matched"]
+
+    @property
+    def occlusion_fixing(self) -> bool:
+        return self.config["occlusion_fixing"]
+
+    @property
+    def refinement(self) -> bool:
+        return self.config["refinement"]
+
+    @property
+    def unseen_fill(self) -> bool:
+        return self.config["unseen_fill"]
+
     @property
     def frames_per_sample(self) -> int:
         return frames_per_sample(self.num_exposures)
-
 
     # ------------------------------------------------------------------ flow
     def flow_inputs(self, lin_a: Tensor, ev_a: Tensor, ldr_a: Tensor, lin_b: Tensor,
