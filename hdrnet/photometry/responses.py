@@ -64,6 +64,15 @@ class LinearResponse(Response):
         return y.clamp(0.0, 1.0)
 
 
+def _power(x: Tensor, exponent: float) -> Tensor:
+    """x ** exponent for x > 0 as exp(exponent * log x): about 3x faster than ``pow`` on this
+    project's CPUs (a 1080p plane: 58 vs 166 ms, one thread), within 1.6e-6 relative of the
+    exact value (``pow``: 6e-7); the camera curves run it on every full-resolution frame.
+    Callers keep x > 0 (a zero is clamped to the dtype's smallest normal first, whose power
+    underflows to 0 with a zero gradient)."""
+    return torch.exp(torch.log(x) * exponent)
+
+
 class GammaResponse(Response):
     """y = x^(1/γ); γ = 2.2 unless set."""
 
@@ -74,10 +83,10 @@ class GammaResponse(Response):
 
     def forward(self, x: Tensor) -> Tensor:
         # the small offset keeps the gradient finite at 0
-        return x.clamp(0.0, 1.0).add(_EPS).pow(1.0 / self.gamma).clamp(0.0, 1.0)
+        return _power(x.clamp(0.0, 1.0).add(_EPS), 1.0 / self.gamma).clamp(0.0, 1.0)
 
     def inverse(self, y: Tensor) -> Tensor:
-        return y.clamp(0.0, 1.0).pow(self.gamma)
+        return _power(y.clamp(torch.finfo(y.dtype).tiny, 1.0), self.gamma)
 
     def __repr__(self) -> str:
         return f"GammaResponse(gamma={self.gamma})"
@@ -91,13 +100,13 @@ class SRGBResponse(Response):
     def forward(self, x: Tensor) -> Tensor:
         x = x.clamp(0.0, 1.0)
         lo = 12.92 * x
-        hi = 1.055 * x.clamp_min(0.0031308).pow(1.0 / 2.4) - 0.055
+        hi = 1.055 * _power(x.clamp_min(0.0031308), 1.0 / 2.4) - 0.055
         return torch.where(x <= 0.0031308, lo, hi)
 
     def inverse(self, y: Tensor) -> Tensor:
         y = y.clamp(0.0, 1.0)
         lo = y / 12.92
-        hi = ((y.clamp_min(0.04045) + 0.055) / 1.055).pow(2.4)
+        hi = _power((y.clamp_min(0.04045) + 0.055) / 1.055, 2.4)
         return torch.where(y <= 0.04045, lo, hi)
 
 
