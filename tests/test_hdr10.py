@@ -135,8 +135,8 @@ def test_video_options_refused_up_front(tmp_path, clip_dir, tiny_weights, capsys
     base = [str(clip_dir), "--exposures=-2,1", "--output", str(tmp_path / "o"), "--model",
             str(tiny_weights), "--quiet"]
     assert reconstruct(base + ["--video", str(tmp_path / "x.avi")]) == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "x.avi" in err[0]
+    assert capsys.readouterr().err.strip() == (
+        f"hdrnet reconstruct: error: {tmp_path / 'x.avi'}: video must end in .mp4, .mov, .mkv")
     assert reconstruct(base + ["--video", str(tmp_path / "x.mp4"), "--nits", "-5"]) == 2
     assert capsys.readouterr().err.strip() == (
         "hdrnet reconstruct: error: --nits must be a positive number of cd/m² per EV-0 unit, "

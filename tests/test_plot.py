@@ -36,7 +36,7 @@ def test_bad_csv_is_one_line(tmp_path: Path, capsys) -> None:  # noqa: ANN001
     path = tmp_path / "x.csv"
     path.write_text("a,b\n1,2\n")
     assert main([str(path), "--output", str(tmp_path / "o.png")]) == 2
-    err = capsys.readouterr().err.strip()
-    assert err.count("\n") == 0 and "x.csv" in err and "step" in err
+    assert capsys.readouterr().err.strip() == (
+        f"hdrnet plot: error: {path}: not a Lightning CSVLogger metrics.csv (no 'step' column)")
     assert not (tmp_path / "o.png").exists()
     assert main([str(tmp_path / "missing.csv")]) == 2
