@@ -6,7 +6,7 @@ import torch
 from conftest import tiny_net
 
 from hdrnet.inference import AUTO_TILE_PIXELS, Reconstructor
-from hdrnet.models.inputs import Flows, Frames, Scales
+from hdrnet.models.inputs import Ablation, Flows, Frames, Scales
 from hdrnet.models.tiling import alignment, context_margin, reconstruct_tiled, tile_boxes
 from hdrnet.photometry import get_response
 
@@ -106,3 +106,30 @@ def test_reconstructor_tiles_large_frames(monkeypatch, one_thread):
     assert Reconstructor(tiny_net(), tile=0)._tile(2160, 3840) is None
     with pytest.raises(ValueError, match="tile"):
         Reconstructor(tiny_net(), tile=-3)
+
+
+def test_tiled_equals_untiled_with_the_unseen_fill(one_thread):
+    """A bright reference with a clipped region: the fill's neighbour flows are cropped with
+    the frames, and the tiles still equal the whole frame (the shipped model: its neighbour
+    flows pass the fill's consistency test, a random network's do not)."""
+    from hdrnet.inference import load_model
+
+    net = load_model()
+    g = torch.Generator().manual_seed(4)
+    h, w = 96, 136
+    base = torch.nn.functional.interpolate(torch.rand(1, 3, h // 8, w // 8, generator=g),
+                                           size=(h, w), mode="bicubic").clamp(0, 1)
+    hdr = base * 0.3
+    hdr[..., 30:60, 40:90] = 4.0  # clipped in the bright reference, seen by the dark ones
+    ev = torch.tensor([[-2.0, 1.0, -2.0]])
+    lin = (hdr.unsqueeze(1) * torch.exp2(ev).view(1, 3, 1, 1, 1)).clamp(0, 1)
+    lin = torch.cat([lin[:, :1].roll(2, -1), lin[:, 1:2], lin[:, 2:].roll(-2, -1)], 1)
+    frames = Frames(get_response("srgb").forward(lin), lin, ev)
+    with torch.inference_mode():
+        flows, _ = net.window_flows(frames)
+        assert flows.between is not None
+        full = net(frames, flows)
+        tiled = net(frames, flows, tile=40)["hdr"]
+        no_fill = net(frames, flows, ablation=Ablation(unseen_fill=False))["hdr"]
+    assert not torch.allclose(full["hdr"], no_fill)  # the fill acts in this window
+    assert _rel(tiled, full["hdr"]) <= TILE_TOLERANCE

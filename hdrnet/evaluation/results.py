@@ -114,7 +114,7 @@ def format_summary(rows: Sequence[dict], dataset: str, replaced: bool, unscored:
              *_table(rows, METRICS + TEMPORAL), "",
              f"Frames scored: every frame with its own ground truth; {full} with a full window, "
              f"{ends} at a clip's ends (window completed by the nearest frame of the same "
-             "exposure, hdrnet.inference.window_indices). "
+             "exposure, hdrnet.cycle.window_indices). "
              f"Frames without their own ground truth, not scored: {unscored}.", "",
              "Protocol: HDR in the dataset's units, both divided by max(GT) when it exceeds 1 "
              "and clipped to [0, 1]; PSNR-T with mu = 5000 (peak 1), PSNR-L, SSIM-T "
