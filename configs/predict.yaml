@@ -22,3 +22,4 @@ data:
   input: null
   output: null
   response: srgb
+  chunk_size: 8  # consecutive frames streamed together (each flow once per chunk)
