@@ -12,7 +12,6 @@ from __future__ import annotations
 import os
 import random
 import struct
-import zlib
 from pathlib import Path
 
 import numpy as np
@@ -27,6 +26,7 @@ from hdrnet.io import (
     write_exr,
     write_ldr,
 )
+from hdrnet.io.png import raw_png
 from hdrnet.models import HDRNet
 from hdrnet.photometry import get_response
 
@@ -188,18 +188,6 @@ def case_response(rng: random.Random, work: Path):
     return valid, lambda: get_response(spec), (spec or repr(spec),), check  # names the spec
 
 
-def _png_bytes(codes: np.ndarray) -> bytes:
-    """An 8-bit RGB PNG written by hand (so this harness needs no writer's quirks)."""
-    h, w, _ = codes.shape
-    raw = b"".join(b"\x00" + codes[r].tobytes() for r in range(h))
-
-    def chunk(kind: bytes, data: bytes) -> bytes:
-        return struct.pack(">I", len(data)) + kind + data + struct.pack(
-            ">I", zlib.crc32(kind + data))
-    return (b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 8, 2, 0, 0, 0))
-            + chunk(b"IDAT", zlib.compress(raw)) + chunk(b"IEND", b""))
-
-
 def case_frame(rng: random.Random, work: Path):
     codes = np.random.default_rng(rng.randrange(2**32)).integers(0, 256, (SIDE, SIDE, 3),
                                                                   dtype=np.uint8)
@@ -210,7 +198,7 @@ def case_frame(rng: random.Random, work: Path):
     bits = 16 if kind.endswith("16") else 8
     image = codes.astype(np.float32) / 255.0
     if kind == "handpng":
-        path.write_bytes(_png_bytes(codes))
+        path.write_bytes(raw_png(codes))
     else:
         write_ldr(path, image, bits=bits)
     original = read_ldr(path)[0]
@@ -233,7 +221,7 @@ def case_frame(rng: random.Random, work: Path):
         data = b""
     elif mutation == "bomb":
         big = rng.choice([12000, 20000, 65000])
-        data = _png_bytes(codes).replace(struct.pack(">II", SIDE, SIDE), struct.pack(
+        data = raw_png(codes).replace(struct.pack(">II", SIDE, SIDE), struct.pack(
             ">II", big, big), 1)
         path = work / "frame.png"
     elif mutation == "iend":

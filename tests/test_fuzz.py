@@ -7,8 +7,6 @@ leaves nothing behind."""
 
 import math
 import re
-import struct
-import zlib
 from pathlib import Path
 
 import numpy as np
@@ -21,6 +19,7 @@ from hypothesis import strategies as st
 from hdrnet.inference import CheckpointError, Reconstructor, load_model, save_weights
 from hdrnet.io import InputError, parse_exposure_cycle, read_exr, read_ldr, read_sidecar, write_exr
 from hdrnet.io.exposures import MAX_ABS_EV
+from hdrnet.io.png import raw_png
 from hdrnet.photometry import GAMMA_LIMITS, SIGMOID_N_LIMITS, SIGMOID_SIGMA_LIMITS, get_response
 from hdrnet.validation import MAX_SCALE
 
@@ -158,19 +157,8 @@ def test_response_tables(tmp_path_factory, ys):
 
 
 # ----------------------------------------------------------------------------- frame files
-def _png(codes: np.ndarray) -> bytes:
-    h, w, _ = codes.shape
-    raw = b"".join(b"\x00" + codes[r].tobytes() for r in range(h))
-
-    def chunk(kind: bytes, data: bytes) -> bytes:
-        return struct.pack(">I", len(data)) + kind + data + struct.pack(
-            ">I", zlib.crc32(kind + data))
-    return (b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 8, 2, 0, 0, 0))
-            + chunk(b"IDAT", zlib.compress(raw)) + chunk(b"IEND", b""))
-
-
 _CODES = np.random.default_rng(0).integers(0, 256, (16, 16, 3), dtype=np.uint8)
-_PNG = _png(_CODES)
+_PNG = raw_png(_CODES)
 
 
 @FUZZ

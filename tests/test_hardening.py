@@ -3,11 +3,9 @@
 lenient, the API's obscure errors), and training fault tolerance."""
 
 import os
-import struct
 import subprocess
 import sys
 import warnings
-import zlib
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -30,6 +28,7 @@ from hdrnet.io import (
     write_ldr,
 )
 from hdrnet.io.errors import remove_stale_temps
+from hdrnet.io.png import raw_png
 from hdrnet.photometry import TabulatedResponse, get_response, load_response_table
 
 EVS6 = [-2.0, 1.0] * 3
@@ -256,12 +255,8 @@ def test_killed_reconstruct_leaves_nothing_after_rerun(tmp_path, clip_dir, tiny_
 
 # ----------------------------------------------------------------------------- 5 one line
 def _png_with_size(path: Path, width: int, height: int) -> None:
-    def chunk(kind: bytes, data: bytes) -> bytes:
-        return (struct.pack(">I", len(data)) + kind + data
-                + struct.pack(">I", zlib.crc32(kind + data)))
-    ihdr = struct.pack(">IIBBBBB", width, height, 8, 2, 0, 0, 0)
-    path.write_bytes(b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr)
-                     + chunk(b"IDAT", zlib.compress(b"\0" * 64)) + chunk(b"IEND", b""))
+    """A PNG whose header states width x height over a few bytes of pixels."""
+    path.write_bytes(raw_png(np.zeros((1, 21, 3), np.uint8), header_size=(width, height)))
 
 
 def test_decompression_bomb_is_one_line_no_warning(tmp_path):

@@ -403,6 +403,23 @@ def test_corrupt_frames_refused(tmp_path: Path, rng: np.random.Generator) -> Non
         read_ldr(tmp_path / "nope.png")
 
 
+def test_misnamed_frames_name_their_real_format(tmp_path: Path, rng: np.random.Generator
+                                                ) -> None:
+    """A JPEG saved as .png (or any codec's file under another's extension) is refused before
+    any decoder runs, with the format its bytes are and the extension to give it."""
+    jpeg = write_ldr(tmp_path / "a.jpg", _codes(rng, 8, 32, 32), 8)
+    tiff = write_ldr(tmp_path / "b.tif", _codes(rng, 16, 32, 32), 16)
+    png = write_ldr(tmp_path / "c.png", _codes(rng, 8, 32, 32), 8)
+    for src, name, real, ext in [(jpeg, "a.png", "JPEG", ".jpg"), (tiff, "b.jpg", "TIFF", ".tif"),
+                                 (png, "c.tiff", "PNG", ".png")]:
+        (tmp_path / name).write_bytes(src.read_bytes())
+        with pytest.raises(InputError, match=rf"{name}: is not a .* file: its content is {real} "
+                                             rf"\(rename it to \{ext}\)"):
+            read_ldr(tmp_path / name)
+        with pytest.raises(InputError, match=f"{name}: is not a"):
+            probe_ldr(tmp_path / name)
+
+
 def test_list_frames_natural_order(tmp_path: Path, rng: np.random.Generator) -> None:
     for name in ["frame10.png", "frame2.PNG", "frame1.png", "frame3.tiff", ".hidden.png",
                  "exposures.txt", "notes.md"]:

@@ -47,10 +47,10 @@ class Codec(NamedTuple):
     Attributes:
         name: the format's name in messages ("PNG").
         extensions: file extensions, lower case, with the dot.
-        magic: the signatures a file of the format starts with.
+        magic: the signatures a file of the format starts with (checked before the probe).
         write_bits: the bit depths the writer stores.
         probe: path -> :class:`FrameInfo`, from the header alone.
-        decode: path -> (integer codes (H, W, 3), bits); the header was probed first.
+        decode: (path, its probed :class:`FrameInfo`) -> (integer codes (H, W, 3), bits).
         write: (temporary path, codes (H, W, 3) uint8/uint16, bits, JPEG quality) -> None.
     """
 
@@ -59,7 +59,7 @@ class Codec(NamedTuple):
     magic: tuple[bytes, ...]
     write_bits: tuple[int, ...]
     probe: Callable[[Path], FrameInfo]
-    decode: Callable[[Path], tuple[np.ndarray, int]]
+    decode: Callable[[Path, FrameInfo], tuple[np.ndarray, int]]
     write: Callable[[Path, np.ndarray, int, int], None]
 
 

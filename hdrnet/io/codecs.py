@@ -79,6 +79,24 @@ def _within_limit(path: Path, info: FrameInfo) -> FrameInfo:
     return info
 
 
+def _check_signature(path: Path, codec: Codec) -> None:
+    """Refuse a file whose first bytes are not its codec's signature, naming the format they
+    are (a JPEG saved as ``.png``) where another codec knows them."""
+    try:
+        with open(path, "rb") as f:
+            head = f.read(max(len(m) for c in CODECS for m in c.magic))
+    except OSError as exc:
+        raise InputError(path, f"cannot read ({exc.strerror or exc})") from None
+    if any(head.startswith(m) for m in codec.magic):
+        return
+    actual = next((c.name for c in CODECS if any(head.startswith(m) for m in c.magic)), None)
+    if actual is not None:
+        raise InputError(path, f"is not a {codec.name} file: its content is {actual} (rename it "
+                               f"to {next(c for c in CODECS if c.name == actual).extensions[0]})")
+    raise InputError(path, f"is not a {codec.name} file (its first bytes are no {codec.name} "
+                           "signature)")
+
+
 def probe_ldr(path: str | os.PathLike[str]) -> FrameInfo:
     """Size, channels and bit depth of a frame file, from its header (pixels not decoded).
 
@@ -94,7 +112,9 @@ def probe_ldr(path: str | os.PathLike[str]) -> FrameInfo:
     """
     path = Path(path)
     _check_file(path)
-    return _within_limit(path, codec_for(path).probe(path))
+    codec = codec_for(path)
+    _check_signature(path, codec)
+    return _within_limit(path, codec.probe(path))
 
 
 def read_ldr(path: str | os.PathLike[str]) -> tuple[np.ndarray, int]:
@@ -117,8 +137,8 @@ def read_ldr(path: str | os.PathLike[str]) -> tuple[np.ndarray, int]:
         ((720, 1280, 3), dtype('float32'), 8)
     """
     path = Path(path)
-    probe_ldr(path)  # header checks first: size limit, a PNG cut short
-    codes, bits = codec_for(path).decode(path)
+    info = probe_ldr(path)  # header checks first: size limit, a PNG cut short
+    codes, bits = codec_for(path).decode(path, info)
     if codes.shape[0] == 0 or codes.shape[1] == 0:
         raise InputError(path, "image is empty")
     return codes_to_float(codes, bits), bits

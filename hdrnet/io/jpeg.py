@@ -29,8 +29,8 @@ def probe(path: Path) -> FrameInfo:
     return FrameInfo(int(props.shape[0]), int(props.shape[1]), 3, 8)
 
 
-def decode(path: Path) -> tuple[np.ndarray, int]:
-    """(codes (H, W, 3), 8) of a JPEG."""
+def decode(path: Path, info: FrameInfo) -> tuple[np.ndarray, int]:
+    """(codes (H, W, 3), 8) of a JPEG (``info``, its probed header, is not needed)."""
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # Pillow's; the size limit is checked from the header

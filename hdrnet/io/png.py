@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import struct
 import warnings
+import zlib
 from pathlib import Path
 
 import imageio.v3 as iio
@@ -61,10 +62,9 @@ def probe(path: Path) -> FrameInfo:
     return FrameInfo(height, width, CHANNELS[colour], 16 if depth == 16 else 8)
 
 
-def decode(path: Path) -> tuple[np.ndarray, int]:
-    """(codes (H, W, 3), bits) of a PNG whose header was checked."""
-    _, _, depth, colour = png_header(path)
-    if depth == 16:
+def decode(path: Path, info: FrameInfo) -> tuple[np.ndarray, int]:
+    """(codes (H, W, 3), bits) of a PNG whose header :func:`probe` read as ``info``."""
+    if info.bits == 16:
         codes, libpng = cv2_decode_16bit(path, "PNG")
         if codes is None:
             why = f" ({libpng})" if libpng else ""
@@ -78,7 +78,7 @@ def decode(path: Path) -> tuple[np.ndarray, int]:
         raise InputError(
             path, f"cannot decode the PNG; the file is corrupt or truncated ({describe(exc)})"
         ) from None
-    return to_rgb(codes, path, grey_alpha=colour == 4), 8
+    return to_rgb(codes, path, grey_alpha=info.channels == 2), 8
 
 
 def write(tmp: Path, codes: np.ndarray, bits: int, quality: int) -> None:
@@ -92,6 +92,26 @@ def write(tmp: Path, codes: np.ndarray, bits: int, quality: int) -> None:
         tmp.write_bytes(buf.tobytes())
     else:
         iio.imwrite(tmp, codes, plugin="pillow", extension=".png")
+
+
+def raw_png(codes: np.ndarray, header_size: tuple[int, int] | None = None) -> bytes:
+    """An 8-bit RGB PNG assembled chunk by chunk, with no image library: for crafting test and
+    fuzz files byte for byte.
+
+    Args:
+        codes: (H, W, 3) uint8.
+        header_size: (width, height) to state in the IHDR chunk instead of the real size (a
+            header that lies, e.g. a decompression bomb).
+    """
+    h, w, _ = codes.shape
+    width, height = header_size or (w, h)
+    raw = b"".join(b"\x00" + codes[r].tobytes() for r in range(h))  # filter type 0 per row
+
+    def chunk(kind: bytes, data: bytes) -> bytes:
+        return (struct.pack(">I", len(data)) + kind + data
+                + struct.pack(">I", zlib.crc32(kind + data)))
+    return (SIGNATURE + chunk(b"IHDR", struct.pack(">IIBBBBB", width, height, 8, 2, 0, 0, 0))
+            + chunk(b"IDAT", zlib.compress(raw)) + chunk(b"IEND", b""))
 
 
 CODEC = Codec(name="PNG", extensions=(".png",), magic=(SIGNATURE,), write_bits=(8, 16),

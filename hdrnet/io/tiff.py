@@ -101,8 +101,9 @@ def _decode_cv2(path: Path, layout: _Layout) -> np.ndarray:
     return 65535 - codes if layout.invert else codes
 
 
-def decode(path: Path) -> tuple[np.ndarray, int]:
-    """(codes (H, W, 3), bits) of a TIFF."""
+def decode(path: Path, info: FrameInfo) -> tuple[np.ndarray, int]:
+    """(codes (H, W, 3), bits) of a TIFF (its layout is read again from the open file, which
+    decoding needs anyway; ``info`` is its probed header)."""
     try:
         with library_logs_quiet("tifffile"), tifffile.TiffFile(path) as tif:
             layout = _layout(tif, path)
