@@ -95,6 +95,7 @@ def oracle_hdr(net: HDRNet, sample: dict, scales: Scales = Scales()) -> torch.Te
 #: ablation rows -> the part of the graph they switch off (no_refinement: the refinement head's
 #: prior alone, the merge head as trained)
 ABLATIONS = {"no_unseen_fill": Ablation(unseen_fill=False),
+             "no_coarse_hypothesis": Ablation(coarse_hypothesis=False),
              "no_occlusion_fixing": Ablation(occlusion_fixing=False),
              "no_refinement": Ablation(refinement=False)}
 
@@ -181,6 +182,8 @@ def evaluate(args: argparse.Namespace) -> list[dict]:
                    "oracle"]
         if net.unseen_fill:
             methods.insert(1, "no_unseen_fill")
+        if net.coarse_hypothesis:
+            methods.insert(1, "no_coarse_hypothesis")
         if cnn_only is not None and k == cnn_only.num_exposures:
             methods.insert(1, "cnn_only")
         if args.methods:
@@ -236,6 +239,7 @@ def evaluate(args: argparse.Namespace) -> list[dict]:
 LABELS = {
     "hdrnet": "hdrnet (shipped model)",
     "no_unseen_fill": "hdrnet without the unseen fill",
+    "no_coarse_hypothesis": "hdrnet without the coarse flow hypothesis",
     "cnn_only": "hdrnet, CNN-only flow input (no exposure matching)",
     "no_occlusion_fixing": "hdrnet without occlusion fixing",
     "no_refinement": "hdrnet without refinement (its prior: visibility-weighted warps)",

@@ -127,9 +127,12 @@ class Ablation:
         occlusion_fixing: occluded warps filled from the other neighbour.
         refinement: the learned refinement head (off: its prior, visibility-weighted warps).
         learned_merge: the learned merge head (off: its prior, a hat-weighted merge).
+        coarse_hypothesis: the flow CNN also at half resolution, chosen per pixel
+            (:mod:`hdrnet.models.hypotheses`).
     """
 
     unseen_fill: bool = True
     occlusion_fixing: bool = True
     refinement: bool = True
     learned_merge: bool = True
+    coarse_hypothesis: bool = True

@@ -19,6 +19,7 @@ from torch import Tensor, nn
 from hdrnet.cycle import frames_per_sample, group_offsets
 from hdrnet.models.flow_net import MultiExposureFlowNet
 from hdrnet.models.heads import MergeHead, RefineHead
+from hdrnet.models.hypotheses import select_flows
 from hdrnet.models.inputs import Ablation, Flows, Frames, Scales
 from hdrnet.models.layers import crop_to, downsample, pad_to_multiple
 from hdrnet.models.occlusion import fill_occlusions, warp_with_mask
@@ -60,6 +61,10 @@ class HDRNet(nn.Module):
             neighbours of each missing exposure (:mod:`hdrnet.models.unseen`).
         refinement: use the learned refinement head; False reconstructs the missing exposure
             with its prior alone (visibility-weighted warps).
+        coarse_hypothesis: also run the flow CNN at half its resolution (twice its reach, for
+            large motion) and keep, per pixel, the flow whose warp matches better
+            (:mod:`hdrnet.models.hypotheses`); no parameters, so any weights run with or
+            without it.
 
     These three are the network's configuration (saved with its weights); a call switches
     parts off for itself with ``forward(..., ablation=Ablation(...))``, including the learned
@@ -84,6 +89,7 @@ class HDRNet(nn.Module):
         occlusion_fixing: bool = True,
         refinement: bool = True,
         unseen_fill: bool = True,
+        coarse_hypothesis: bool = True,
     ) -> None:
         super().__init__()
         if num_exposures not in (2, 3):
@@ -102,6 +108,7 @@ class HDRNet(nn.Module):
             "occlusion_fixing": bool(occlusion_fixing),
             "refinement": bool(refinement),
             "unseen_fill": bool(unseen_fill),
+            "coarse_hypothesis": bool(coarse_hypothesis),
         }
         self.flow_net = MultiExposureFlowNet(tuple(feature_channels), tuple(fusion_channels),
                                              max_displacement)
@@ -137,6 +144,10 @@ class HDRNet(nn.Module):
         return self.config["unseen_fill"]
 
     @property
+    def coarse_hypothesis(self) -> bool:
+        return self.config["coarse_hypothesis"]
+
+    @property
     def frames_per_sample(self) -> int:
         return frames_per_sample(self.num_exposures)
 
@@ -158,35 +169,50 @@ class HDRNet(nn.Module):
         return img_a, img_b, a_is_dark
 
     def pair_flows(self, lin_a: Tensor, ev_a: Tensor, ldr_a: Tensor, lin_b: Tensor, ev_b: Tensor,
-                   ldr_b: Tensor, *, flow_scale: int | None = None, levels: bool = False
-                   ) -> tuple[Tensor, Tensor, list[Tensor]]:
-        """Flows a->b and b->a of a pair of frames, in one batched pass.
+                   ldr_b: Tensor, *, flow_scale: int | None = None, levels: bool = False,
+                   ablation: Ablation = FULL) -> tuple[Tensor, Tensor, list[Tensor]]:
+        """Flows a->b and b->a of a pair of frames, in one batched pass (two with the coarse
+        hypothesis).
 
         Args:
             lin_*, ldr_*: (B, 3, H, W) linear values and codes; ev_*: (B,).
             flow_scale: the flow CNN runs at 1/flow_scale of the frame (default: the
                 network's own ``flow_scale``).
             levels: also return every pyramid level upsampled to full resolution (for the
-                multi-scale flow loss).
+                multi-scale flow loss; the levels of the finer hypothesis).
+            ablation: ``coarse_hypothesis=False`` runs the CNN at one resolution only.
 
         Returns:
             flow_ab, flow_ba (B, 2, H, W) in pixels; the levels [(2B, 2, H, W)] coarsest first,
             a->b in the first B rows, b->a in the rest (empty unless ``levels``).
         """
         flow_scale = self.flow_scale if flow_scale is None else int(flow_scale)
-        size = lin_a.shape[-2:]
         img_a, img_b, a_is_dark = self.flow_inputs(lin_a, ev_a, ldr_a, lin_b, ev_b, ldr_b)
-        stride = self.flow_net.stride * flow_scale
-        imgs, _ = pad_to_multiple(torch.cat([img_a, img_b], 0), stride)  # [2B, 3, Hp, Wp]
-        padded = imgs.shape[-2:]
-        small = downsample(imgs, flow_scale)
-        feats = self.flow_net.encode(small, torch.cat([a_is_dark, ~a_is_dark]))
+        imgs = torch.cat([img_a, img_b], 0)  # [2B, 3, H, W]
+        is_dark = torch.cat([a_is_dark, ~a_is_dark])
+        pyramid = self._flow_pyramid(imgs, is_dark, flow_scale, last_only=not levels)
+        flows = [pyramid[-1]]
+        if self.coarse_hypothesis and ablation.coarse_hypothesis:
+            flows.append(self._flow_pyramid(imgs, is_dark, 2 * flow_scale, last_only=True)[-1])
+        flow = select_flows(imgs, flows, flow_scale)
         b = lin_a.shape[0]
+        return flow[:b], flow[b:], pyramid if levels else []
+
+    def _flow_pyramid(self, imgs: Tensor, is_dark: Tensor, flow_scale: int,
+                      last_only: bool = False) -> list[Tensor]:
+        """The flow CNN's pyramid for a pair stacked as (2B, 3, H, W) (rows a, then b): every
+        level upsampled to full resolution, coarsest first, rows a->b then b->a (the finest
+        alone with ``last_only``)."""
+        size = imgs.shape[-2:]
+        padded_imgs, _ = pad_to_multiple(imgs, self.flow_net.stride * flow_scale)
+        padded = padded_imgs.shape[-2:]
+        feats = self.flow_net.encode(downsample(padded_imgs, flow_scale), is_dark)
+        b = imgs.shape[0] // 2
         swapped = [torch.cat([f[b:], f[:b]], 0) for f in feats]
         pyramid = self.flow_net.decode(feats, swapped)  # rows: a->b, then b->a
-        flow = crop_to(resize_flow(pyramid[-1], padded), size)
-        full = [crop_to(resize_flow(p, padded), size) for p in pyramid] if levels else []
-        return flow[:b], flow[b:], full
+        if last_only:
+            pyramid = pyramid[-1:]
+        return [crop_to(resize_flow(p, padded), size) for p in pyramid]
 
     def fills_unseen(self, ablation: Ablation = FULL) -> bool:
         """Whether the unseen fill runs (configured and not switched off)."""
@@ -269,7 +295,8 @@ class HDRNet(nn.Module):
             src = [rep(x) for x in (lin, ev, ldr)]
             dst = [nbs(x) for x in (lin, ev, ldr)]
         f_src_to, f_to_src, pyramid = self.pair_flows(
-            *src, *dst, flow_scale=self.flow_scale * scales.flow, levels=levels)
+            *src, *dst, flow_scale=self.flow_scale * scales.flow, levels=levels,
+            ablation=ablation)
         between = None
         if fill:  # [kB, 2, H, W] x 2 -> [B, k, 2 (a->b, b->a), 2, H, W]
             ab = f_src_to[m * b:].reshape(k, b, 2, *ldr.shape[-2:])

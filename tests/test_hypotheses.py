@@ -1,0 +1,69 @@
+"""Flow hypotheses (the flow CNN at two resolutions, chosen per pixel by matching error)."""
+
+from __future__ import annotations
+
+import torch
+from conftest import tiny_net
+
+from hdrnet.models.hypotheses import match_error, select_flows
+from hdrnet.models.inputs import Ablation, Frames
+from hdrnet.models.network import HDRNet
+
+
+def _pair(shift: int, size: int = 64, seed: int = 0) -> torch.Tensor:
+    """Frames a, b stacked (2, 3, H, W): b is a textured image, a the same moved by ``shift``
+    px to the right, so the flow a->b is (-shift, 0) and b->a is (+shift, 0) inside."""
+    g = torch.Generator().manual_seed(seed)
+    tex = torch.rand(1, 3, size, size + shift, generator=g)
+    b = tex[..., shift:]
+    a = tex[..., :-shift]
+    return torch.cat([a, b], 0)
+
+
+def _uniform(flow_x: float, rows: int, size: int) -> torch.Tensor:
+    f = torch.zeros(rows, 2, size, size)
+    f[:, 0] = flow_x
+    return f
+
+
+def test_match_error_is_zero_for_the_true_flow_and_large_for_a_wrong_one() -> None:
+    imgs = _pair(6)
+    a, b = imgs[:1], imgs[1:]
+    right = match_error(a, b, _uniform(-6.0, 1, 64))[..., 12:-12, 12:-12]
+    wrong = match_error(a, b, _uniform(0.0, 1, 64))[..., 12:-12, 12:-12]
+    assert float(right.max()) < 1e-5
+    assert float(wrong.min()) > 0.1
+
+
+def test_selection_keeps_the_matching_hypothesis_per_row_and_pixel() -> None:
+    imgs = _pair(6)
+    true = torch.cat([_uniform(-6.0, 1, 64), _uniform(6.0, 1, 64)])
+    zero = torch.zeros_like(true)
+    for order in ([zero, true], [true, zero]):
+        for scale in (1, 2):
+            got = select_flows(imgs, order, scale)
+            inner = (got - true)[..., 12:-12, 12:-12]  # away from the out-of-frame border
+            assert float(inner.abs().max()) < 1e-4, (scale, order[0] is zero)
+
+
+def test_ties_keep_the_first_hypothesis() -> None:
+    flat = torch.full((2, 3, 32, 32), 0.5)  # nothing to match: every flow is as good
+    first, second = torch.zeros(2, 2, 32, 32), torch.full((2, 2, 32, 32), 3.0)
+    assert torch.equal(select_flows(flat, [first, second], 1), first)
+    assert select_flows(flat, [first], 1) is first
+
+
+def test_network_runs_with_and_without_the_coarse_hypothesis() -> None:
+    net = tiny_net()
+    assert net.coarse_hypothesis  # on by default, and for weights saved before it existed
+    g = torch.Generator().manual_seed(1)
+    ldr = torch.rand(1, 3, 3, 64, 64, generator=g)
+    frames = Frames(ldr, ldr ** 2.2, torch.tensor([[1.0, -2.0, 1.0]]))
+    with torch.no_grad():
+        on = net(frames)["flow_ref_to"]
+        off = net(frames, ablation=Ablation(coarse_hypothesis=False))["flow_ref_to"]
+        off_net = HDRNet(**{**net.config, "coarse_hypothesis": False})
+        off_net.load_state_dict(net.state_dict())
+        off_cfg = off_net.eval()(frames)["flow_ref_to"]
+    torch.testing.assert_close(off, off_cfg)
+    assert not torch.equal(on, off)  # random weights: the coarse CNN's flow wins somewhere
