@@ -3,6 +3,7 @@
     python benchmarks/quality.py                 # full: 2- and 3-exposure, slow and fast motion
     python benchmarks/quality.py --sizes 256,720p --samples 8   # a resolution axis
     python benchmarks/quality.py --quick         # tiny, for CI
+    python benchmarks/quality.py --paired        # each scene with every exposure as reference
 
 Motion presets scale with the frame's shorter side (6 / 40 px per frame at 256² for slow /
 fast: 17 / 112 px at 720p), as the same scene filmed at a higher resolution moves. Frames above
@@ -173,11 +174,16 @@ def evaluate(args: argparse.Namespace) -> list[dict]:
     for (k, net), size, motion in itertools.product(nets.items(), args.sizes.split(","),
                                                     args.motions.split(",")):
         hw = parse_size(size)
-        ds = SyntheticHDRVideoDataset(args.samples, size=hw,
-                                      exposures=tuple(patterns[k]),
-                                      seed=BENCH_SEED + 1000 * k + (0 if motion == "slow" else 500),
-                                      motion=motion,
-                                      scene=SceneConfig(photo_probability=args.photos))
+        # --paired: every scene once per reference exposure (the same scene, camera and noise
+        # seeds), so the per-reference means compare like with like
+        phases = range(k) if args.paired else [None]
+        sets = [SyntheticHDRVideoDataset(args.samples, size=hw,
+                                         exposures=tuple(patterns[k]),
+                                         seed=BENCH_SEED + 1000 * k + (0 if motion == "slow" else 500),
+                                         motion=motion,
+                                         scene=SceneConfig(photo_probability=args.photos),
+                                         phase=phase)
+                for phase in phases]
         methods = ["hdrnet", "no_occlusion_fixing", "no_refinement", "no_alignment", "dis",
                    "oracle"]
         if net.unseen_fill:
@@ -190,8 +196,7 @@ def evaluate(args: argparse.Namespace) -> list[dict]:
             methods = [m for m in methods if m in args.methods.split(",")]
         scores: dict[str, dict[str, list[float]]] = {m: {} for m in methods}
         seconds: dict[str, float] = {m: 0.0 for m in methods}
-        for s in range(len(ds)):
-            sample = ds[s]
+        for s, sample in ((s, ds[s]) for s in range(args.samples) for ds in sets):
             ev_min = float(sample["ev"].min())
             c = sample["ev"].shape[0] // 2
             # which exposure of the cycle the reference is: 0 = the darkest
@@ -219,8 +224,9 @@ def evaluate(args: argparse.Namespace) -> list[dict]:
                        flow_to_rgb(flow).permute(1, 2, 0).numpy(),
                        _tm(outs["dis"][0], ev_min)])
         for m in methods:
+            windows = args.samples * len(sets)
             row = {"exposures": k, "size": size, "motion": motion, "method": m,
-                   "samples": len(ds), "s_per_sample": seconds[m] / len(ds)}
+                   "samples": windows, "s_per_sample": seconds[m] / windows}
             row.update({name: float(np.mean(v)) for name, v in scores[m].items()})
             per_ref = [row[f"psnr_t_ref{i}"] for i in range(k) if f"psnr_t_ref{i}" in row]
             row["ref_spread"] = max(per_ref) - min(per_ref)
@@ -254,7 +260,8 @@ def to_markdown(results: list[dict], args: argparse.Namespace) -> str:
              f"sizes {args.sizes}, photo textures {args.photos:g}, random cameras, "
              f"dataset seeds {BENCH_SEED}+ (a sample's "
              f"seed is dataset seed x 1,000,003 + index; training uses dataset seed 0, validation "
-             f"1, test 2). `python benchmarks/quality.py{' --quick' if args.quick else ''}`.", "",
+             f"1, test 2){'; every scene once per reference exposure (--paired)' if args.paired else ''}. "
+             f"`python benchmarks/quality.py{' --quick' if args.quick else ''}`.", "",
              "| exposures | size | motion | method | PSNR-T | PSNR-L | SSIM-T | PSNR-L brightest 4 % "
              "| PSNR-T per reference (low / … / high) | s/window (CPU) |",
              "|---|---|---|---|---|---|---|---|---|---|"]
@@ -282,6 +289,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--cnn-only-weights", default=None,
                    help="a model trained with exposure_matched: false, for the ablation")
     p.add_argument("--exposures", default="2,3", help="exposure counts to score")
+    p.add_argument("--paired", action="store_true",
+                   help="score every scene once per reference exposure (K windows per sample), "
+                        "so that the per-reference means are over the same scenes")
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--quick", action="store_true", help="2 windows of 64x64 per row (CI)")
     p.add_argument("--output", default="bench_out/quality.md")

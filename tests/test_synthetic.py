@@ -303,3 +303,21 @@ def test_benchmark_generator_smoke():
     assert benchmark_generator(n=1, size=48) > 0
     assert benchmark_generator(n=1, size=48, full_sample=False) > 0
     assert torch.get_num_threads() == threads
+
+
+def test_fixed_phase_shows_the_same_scene_with_every_reference_exposure():
+    from hdrnet.data.datasets import SyntheticHDRVideoDataset
+
+    kw = dict(size=48, exposures=(-2.0, 0.0, 2.0), seed=7)
+    sets = [SyntheticHDRVideoDataset(2, phase=p, **kw) for p in range(3)]
+    for i in range(2):
+        samples = [ds[i] for ds in sets]
+        refs = sorted(float(s["ev"][2]) for s in samples)
+        assert refs == [-2.0, 0.0, 2.0], i  # each exposure once as the reference
+        for s in samples[1:]:
+            assert torch.equal(s["hdr"], samples[0]["hdr"])  # the same scene and camera
+    # the default cycles the phase with the index, as phase = index % K
+    default = SyntheticHDRVideoDataset(2, **kw)
+    assert torch.equal(default[1]["ldr"], sets[1][1]["ldr"])
+    with pytest.raises(ValueError, match="phase must be None or 0..2"):
+        SyntheticHDRVideoDataset(2, phase=3, **kw)

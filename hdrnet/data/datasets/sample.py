@@ -146,6 +146,8 @@ class _SeededDataset(Dataset):
         self.num_samples = int(num_samples)
         self.exposures = check_exposures(exposures)
         self.seed = int(seed)
+        #: the reference's phase in the cycle for every sample; None cycles it with the index
+        self.phase: int | None = None
 
     @property
     def num_exposures(self) -> int:
@@ -166,8 +168,8 @@ class _SeededDataset(Dataset):
     def _pattern(self, index: int, generator: torch.Generator, ev_jitter: float,
                  num_frames: int) -> tuple[Tensor, Tensor]:
         """EVs and oracle EVs; the reference's phase cycles with the index so that every phase
-        appears equally often."""
-        phase = index % self.num_exposures
+        appears equally often (or is ``self.phase`` for every sample)."""
+        phase = index % self.num_exposures if self.phase is None else self.phase
         offset = 0.0
         if ev_jitter > 0:
             offset = ev_jitter * (2.0 * float(torch.rand((), generator=generator)) - 1.0)

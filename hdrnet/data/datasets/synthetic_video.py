@@ -31,6 +31,10 @@ class SyntheticHDRVideoDataset(_SeededDataset):
         motion_range: if given, (lo, hi) pixels per frame at the motion reference size (256):
             each sample draws its motion uniformly from it, scaled to ``size`` (overrides
             ``motion``).
+        phase: the reference's position in the cycle (0 = the first exposure) for every
+            sample; None (default) cycles it with the index. Datasets that differ only in
+            ``phase`` hold the same scenes, cameras and noise seeds: each scene seen with
+            every exposure as the reference.
 
     Example:
         >>> ds = SyntheticHDRVideoDataset(4, size=64)
@@ -49,8 +53,12 @@ class SyntheticHDRVideoDataset(_SeededDataset):
         augment: bool = False,
         scene: SceneConfig | None = None,
         motion_range: tuple[float, float] | None = None,
+        phase: int | None = None,
     ) -> None:
         super().__init__(num_samples, exposures, seed)
+        if phase is not None and not (isinstance(phase, int) and 0 <= phase < len(self.exposures)):
+            raise ValueError(f"phase must be None or 0..{len(self.exposures) - 1}, got {phase!r}")
+        self.phase = phase
         if motion_range is not None:
             lo, hi = (float(v) for v in motion_range)
             if not (0.0 <= lo <= hi and math.isfinite(hi)):
