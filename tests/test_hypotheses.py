@@ -40,17 +40,16 @@ def test_selection_keeps_the_matching_hypothesis_per_row_and_pixel() -> None:
     true = torch.cat([_uniform(-6.0, 1, 64), _uniform(6.0, 1, 64)])
     zero = torch.zeros_like(true)
     for order in ([zero, true], [true, zero]):
-        for scale in (1, 2):
-            got = select_flows(imgs, order, scale)
-            inner = (got - true)[..., 12:-12, 12:-12]  # away from the out-of-frame border
-            assert float(inner.abs().max()) < 1e-4, (scale, order[0] is zero)
+        got = select_flows(imgs, order)
+        inner = (..., slice(12, -12), slice(12, -12))  # away from the out-of-frame border
+        assert torch.equal(got[inner], true[inner]), order[0] is zero
 
 
 def test_ties_keep_the_first_hypothesis() -> None:
     flat = torch.full((2, 3, 32, 32), 0.5)  # nothing to match: every flow is as good
     first, second = torch.zeros(2, 2, 32, 32), torch.full((2, 2, 32, 32), 3.0)
-    assert torch.equal(select_flows(flat, [first, second], 1), first)
-    assert select_flows(flat, [first], 1) is first
+    assert torch.equal(select_flows(flat, [first, second]), first)
+    assert select_flows(flat, [first]) is first
 
 
 def test_network_runs_with_and_without_the_coarse_hypothesis() -> None:

@@ -6,8 +6,8 @@ the resolution, it reaches twice as far but resolves less detail. Each pixel kee
 hypothesis whose warp of the other (exposure-matched) frame matches its own neighbourhood
 best: the mean absolute difference of canonical codes over a (2r+1)² box. A tie keeps the
 first (finer) hypothesis, so where the frames cannot tell (flat or clipped regions) nothing
-changes. The choice is made at the flow CNN's input resolution and blended with bilinear
-weights at full resolution, so it adds no full-resolution warp.
+changes. The choice is made on the flow CNN's input grid, and the chosen flow is upsampled to
+full resolution once, as a single flow would be: no full-resolution work is added.
 """
 
 from __future__ import annotations
@@ -16,8 +16,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
-from hdrnet.models.layers import downsample, pad_to_multiple, upsample_to
-from hdrnet.models.warp import backward_warp, resize_flow
+from hdrnet.models.warp import backward_warp
 
 __all__ = ["match_error", "select_flows"]
 
@@ -42,31 +41,26 @@ def match_error(src: Tensor, dst: Tensor, flow: Tensor, radius: int = SELECT_RAD
     return F.avg_pool2d(padded, 2 * radius + 1, stride=1)
 
 
-def select_flows(imgs: Tensor, flows: list[Tensor], scale: int, radius: int = SELECT_RADIUS
-                 ) -> Tensor:
+def select_flows(imgs: Tensor, flows: list[Tensor], radius: int = SELECT_RADIUS) -> Tensor:
     """Per pixel, the flow hypothesis with the lowest :func:`match_error`.
 
     Args:
-        imgs: (2B, 3, H, W) the pair's flow inputs at full resolution, frame a in the first B
-            rows and frame b in the rest.
-        flows: hypotheses, each (2B, 2, H, W) full-resolution flows (a->b rows, then b->a),
-            finest first (it wins ties).
-        scale: the resolution divisor at which errors are compared (the flow CNN's).
+        imgs: (2B, 3, h, w) the pair's flow inputs on the grid the flows are given on (the
+            flow CNN's input resolution), frame a in the first B rows and frame b in the rest.
+        flows: hypotheses on the same grid, each (2B, 2, h, w) (a->b rows, then b->a), finest
+            first (it wins ties).
         radius: :data:`SELECT_RADIUS`.
 
     Returns:
-        (2B, 2, H, W) the chosen flows.
+        (2B, 2, h, w) the chosen flows.
     """
     if len(flows) == 1:
         return flows[0]
     b = imgs.shape[0] // 2
-    size = imgs.shape[-2:]
-    small, _ = pad_to_multiple(imgs, scale)
-    small = downsample(small, scale)[..., : -(-size[0] // scale), : -(-size[1] // scale)]
-    other = torch.cat([small[b:], small[:b]], 0)  # the frame each row's flow points into
-    errs = torch.cat([match_error(small, other, resize_flow(f, small.shape[-2:]), radius)
-                      for f in flows], 1)  # [2B, M, h, w]
-    best = errs.argmin(1, keepdim=True)  # first minimum: ties keep the finer hypothesis
-    weights = torch.zeros_like(errs).scatter_(1, best, 1.0)
-    weights = upsample_to(weights, size)  # bilinear: a soft seam between choices
-    return sum(weights[:, i : i + 1] * f for i, f in enumerate(flows))
+    other = torch.cat([imgs[b:], imgs[:b]], 0)  # the frame each row's flow points into
+    errs = torch.cat([match_error(imgs, other, f, radius) for f in flows], 1)  # [2B, M, h, w]
+    best = errs.argmin(1, keepdim=True)  # the first minimum: ties keep the finer hypothesis
+    chosen = flows[0]
+    for i, f in enumerate(flows[1:], 1):
+        chosen = torch.where(best == i, f, chosen)
+    return chosen

@@ -188,31 +188,31 @@ class HDRNet(nn.Module):
         """
         flow_scale = self.flow_scale if flow_scale is None else int(flow_scale)
         img_a, img_b, a_is_dark = self.flow_inputs(lin_a, ev_a, ldr_a, lin_b, ev_b, ldr_b)
-        imgs = torch.cat([img_a, img_b], 0)  # [2B, 3, H, W]
+        size = lin_a.shape[-2:]
+        stride = self.flow_net.stride
+        imgs, _ = pad_to_multiple(torch.cat([img_a, img_b], 0), stride * flow_scale)
+        padded = imgs.shape[-2:]
+        small = downsample(imgs, flow_scale)  # [2B, 3, h, w], the flow CNN's input grid
         is_dark = torch.cat([a_is_dark, ~a_is_dark])
-        pyramid = self._flow_pyramid(imgs, is_dark, flow_scale, last_only=not levels)
-        flows = [pyramid[-1]]
+        pyramid = self._flow_pyramid(small, is_dark)
+        flows = [resize_flow(pyramid[-1], small.shape[-2:])]
         if self.coarse_hypothesis and ablation.coarse_hypothesis:
-            flows.append(self._flow_pyramid(imgs, is_dark, 2 * flow_scale, last_only=True)[-1])
-        flow = select_flows(imgs, flows, flow_scale)
+            half, _ = pad_to_multiple(small, 2 * stride)
+            coarse = self._flow_pyramid(downsample(half, 2), is_dark)[-1]
+            flows.append(crop_to(resize_flow(coarse, half.shape[-2:]), small.shape[-2:]))
+        flow = crop_to(resize_flow(select_flows(small, flows), padded), size)
+        full = [crop_to(resize_flow(p, padded), size) for p in pyramid] if levels else []
         b = lin_a.shape[0]
-        return flow[:b], flow[b:], pyramid if levels else []
+        return flow[:b], flow[b:], full
 
-    def _flow_pyramid(self, imgs: Tensor, is_dark: Tensor, flow_scale: int,
-                      last_only: bool = False) -> list[Tensor]:
-        """The flow CNN's pyramid for a pair stacked as (2B, 3, H, W) (rows a, then b): every
-        level upsampled to full resolution, coarsest first, rows a->b then b->a (the finest
-        alone with ``last_only``)."""
-        size = imgs.shape[-2:]
-        padded_imgs, _ = pad_to_multiple(imgs, self.flow_net.stride * flow_scale)
-        padded = padded_imgs.shape[-2:]
-        feats = self.flow_net.encode(downsample(padded_imgs, flow_scale), is_dark)
-        b = imgs.shape[0] // 2
+    def _flow_pyramid(self, small: Tensor, is_dark: Tensor) -> list[Tensor]:
+        """The flow CNN's pyramid, coarsest first, for a pair stacked as (2B, 3, h, w) (rows a,
+        then b; h, w multiples of its stride): each level on its own grid, rows a->b then
+        b->a."""
+        feats = self.flow_net.encode(small, is_dark)
+        b = small.shape[0] // 2
         swapped = [torch.cat([f[b:], f[:b]], 0) for f in feats]
-        pyramid = self.flow_net.decode(feats, swapped)  # rows: a->b, then b->a
-        if last_only:
-            pyramid = pyramid[-1:]
-        return [crop_to(resize_flow(p, padded), size) for p in pyramid]
+        return self.flow_net.decode(feats, swapped)
 
     def fills_unseen(self, ablation: Ablation = FULL) -> bool:
         """Whether the unseen fill runs (configured and not switched off)."""
