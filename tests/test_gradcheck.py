@@ -193,8 +193,8 @@ def test_gradcheck_merge_head(learned: bool) -> None:
     hdrs = _rand(1, head.num_candidates, 3, 8, 8, lo=0.1, hi=4.0)
     prior = _rand(1, head.num_candidates, 8, 8, lo=0.05, hi=1.0)
     feats = _rand(1, 3 + 6, 8, 8)
-    assert gradcheck(lambda a, p, f: head(a, p, f, learned=learned), (hdrs, prior, feats),
-                     fast_mode=True)
+    assert gradcheck(lambda a, p, f: head(list(a.unbind(1)), p, [f], learned=learned),
+                     (hdrs, prior, feats), fast_mode=True)
 
 
 # ============================================================================ merge identity

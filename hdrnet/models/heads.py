@@ -8,6 +8,8 @@ so detail comes from the full-resolution candidates.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import torch
 from torch import Tensor, nn
 
@@ -52,10 +54,37 @@ class HeadUNet(nn.Module):
         return crop_to(self.out(d0), size).contiguous()
 
 
-def _blend(logits: Tensor, candidates: Tensor) -> Tensor:
-    """Softmax-weighted sum. logits (B, M, H, W), candidates (B, M, C, H, W) -> (B, C, H, W)."""
-    w = torch.softmax(logits, dim=1).unsqueeze(2)
-    return (w * candidates).sum(1)
+def _blend(logits: Tensor, candidates: Sequence[Tensor], gains: Tensor | None = None) -> Tensor:
+    """Softmax-weighted sum of M candidates, each (B, C, H, W), with logits (B, M, H, W);
+    ``gains`` (B, M) scale each candidate (folded into its weight). -> (B, C, H, W).
+
+    Accumulated candidate by candidate: no (B, M, C, H, W) stack is built or multiplied, which
+    halves the full-resolution memory traffic of the blend."""
+    w = torch.softmax(logits, dim=1)
+    if gains is not None:
+        w = w * gains.view(*gains.shape, 1, 1)
+    out = w[:, :1] * candidates[0]
+    for i in range(1, len(candidates)):
+        out = out.addcmul_(w[:, i : i + 1], candidates[i])  # autograd keeps w and c, not out
+    return out
+
+
+def _downsampled(parts: Sequence[Tensor], scale: int) -> tuple[Tensor, tuple[int, int]]:
+    """The channel concatenation of ``parts`` (B, C_i, H, W) at 1/scale (each padded to a
+    multiple of ``scale``), and the padded full size: the same values as downsampling their
+    full-resolution concatenation, without building it."""
+    small = []
+    for part in parts:
+        part, _ = pad_to_multiple(part, scale)
+        small.append(downsample(part, scale))
+    return torch.cat(small, 1), part.shape[-2:]
+
+
+def _run_unet(net: HeadUNet, parts: Sequence[Tensor], scale: int) -> Tensor:
+    """``net`` on ``parts`` at 1/scale, its output upsampled back to the parts' size."""
+    size = parts[0].shape[-2:]
+    small, padded = _downsampled(parts, scale)
+    return crop_to(upsample_to(net(small), padded), size)
 
 
 class RefineHead(nn.Module):
@@ -92,15 +121,12 @@ class RefineHead(nn.Module):
             torch.log(1.0 - occ_b + PRIOR_EPS),
             torch.log(occ_a * occ_b + PRIOR_EPS),
         ], 1)  # [B, 3, H, W]
-        candidates = torch.stack([warp_a, warp_b, ref_matched], 1)  # [B, 3, 3, H, W]
+        candidates = [warp_a, warp_b, ref_matched]
         if not learned:
             return _blend(prior, candidates)
-        size = ref_matched.shape[-2:]
-        x = torch.cat([ref_matched, warp_a, warp_b, occ_a, occ_b,
-                       ev_gap.view(-1, 1, 1, 1).expand_as(occ_a) / 4.0], 1)
-        scale = self.scale if scale is None else int(scale)
-        x, _ = pad_to_multiple(x, scale)
-        out = crop_to(upsample_to(self.net(downsample(x, scale)), x.shape[-2:]), size)
+        gap = ev_gap.view(-1, 1, 1, 1).expand_as(occ_a) / 4.0
+        out = _run_unet(self.net, [ref_matched, warp_a, warp_b, occ_a, occ_b, gap],
+                        self.scale if scale is None else int(scale))
         logits, residual = out[:, :3], out[:, 3:]
         blended = _blend(prior + logits, candidates)
         return (blended + REFINE_RESIDUAL * torch.tanh(residual)).clamp(0.0, 1.0)
@@ -124,25 +150,25 @@ class MergeHead(nn.Module):
         # ref 3 + L codes 3k + masks 2k + EV gaps k
         self.net = HeadUNet(3 + 6 * k, self.num_candidates + 3, channels)
 
-    def forward(self, hdrs: Tensor, prior: Tensor, features: Tensor,
-                learned: bool = True, scale: int | None = None) -> Tensor:
+    def forward(self, hdrs: Sequence[Tensor], prior: Tensor, features: Sequence[Tensor],
+                learned: bool = True, scale: int | None = None,
+                gains: Tensor | None = None) -> Tensor:
         """
         Args:
-            hdrs: (B, M, 3, H, W) linear HDR candidates.
+            hdrs: M candidates, each (B, 3, H, W) linear values (HDR once times ``gains``).
             prior: (B, M, H, W) prior weights in [0, 1].
-            features: (B, F, H, W) inputs of the head.
+            features: the head's inputs, (B, F_i, H, W) each (concatenated at 1/scale).
             learned: False uses the prior alone (a classical weighted merge).
             scale: the head's resolution divisor for this call (default its own).
+            gains: (B, M) factors that bring each candidate to EV-0 units (e.g. 2^-EV of a
+                linear exposure); None: the candidates are HDR already.
 
         Returns:
             (B, 3, H, W) HDR, >= 0.
         """
         logits = torch.log(prior + PRIOR_EPS)
         if not learned:
-            return _blend(logits, hdrs)
-        size = features.shape[-2:]
-        scale = self.scale if scale is None else int(scale)
-        x, _ = pad_to_multiple(features, scale)
-        out = crop_to(upsample_to(self.net(downsample(x, scale)), x.shape[-2:]), size)
-        merged = _blend(logits + out[:, : self.num_candidates], hdrs)
+            return _blend(logits, hdrs, gains)
+        out = _run_unet(self.net, features, self.scale if scale is None else int(scale))
+        merged = _blend(logits + out[:, : self.num_candidates], hdrs, gains)
         return merged * torch.exp(MERGE_RESIDUAL * torch.tanh(out[:, self.num_candidates:]))

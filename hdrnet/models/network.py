@@ -427,26 +427,29 @@ class HDRNet(nn.Module):
         HDR comes from them instead of decoding the codes again.
         """
         ref_code = CANONICAL.forward(ref_lin)
-        codes = torch.cat([ref_code.unsqueeze(1), missing, code_a, code_b], 1)  # [B, M, 3, H, W]
+        # candidates kept as lists of (B, 3, H, W): no (B, M, 3, H, W) stacks at full resolution
+        codes = [ref_code, *missing.unbind(1), *code_a.unbind(1), *code_b.unbind(1)]
         evs = torch.cat([ev_ref.unsqueeze(1), ev_k, ev_k, ev_k], 1)  # [B, M]
         if linear is None:
-            lins = CANONICAL.inverse(codes)
+            lins = [CANONICAL.inverse(c) for c in codes]
         else:  # no code -> linear round trip for the values that are linear already
-            lins = torch.cat([ref_lin.unsqueeze(1), CANONICAL.inverse(missing), *linear], 1)
-        hdrs = lins * torch.exp2(-evs).view(*evs.shape, 1, 1, 1)
+            lins = [ref_lin, *(CANONICAL.inverse(m) for m in missing.unbind(1)),
+                    *linear[0].unbind(1), *linear[1].unbind(1)]
         vis = torch.cat([torch.ones_like(occ_a[:, :1]), torch.ones_like(occ_a),
-                         1.0 - occ_a, 1.0 - occ_b], 1)  # [B, M, 1, H, W]
+                         1.0 - occ_a, 1.0 - occ_b], 1).squeeze(2)  # [B, M, H, W]
         darkness = torch.exp2(-DARK_TIE_SHARPNESS * (evs - evs.amin(1, keepdim=True)))
         darkness = darkness.view(*evs.shape, 1, 1)
-        prior = hat_weight(codes).squeeze(2) * vis.squeeze(2) + DARK_TIE_BREAK * darkness
+        hats = torch.cat([hat_weight(c) for c in codes], 1)  # [B, M, H, W]
+        prior = hats * vis + DARK_TIE_BREAK * darkness
         gaps = (ev_k - ev_ref.unsqueeze(1)) / 4.0  # [B, k]
-        feats = torch.cat([
+        feats = [  # concatenated by the head at its own resolution
             ref_code,
             missing.flatten(1, 2),
             torch.cat([occ_a, occ_b], 1).flatten(1, 2),
             gaps.view(*gaps.shape, 1, 1).expand(-1, -1, *ref_code.shape[-2:]),
-        ], 1)
-        return self.merge(hdrs, prior, feats, learned=learned, scale=scale)
+        ]
+        return self.merge(lins, prior, feats, learned=learned, scale=scale,
+                          gains=torch.exp2(-evs))
 
 
 def _per_frame(f: Tensor, m: int, b: int) -> Tensor:

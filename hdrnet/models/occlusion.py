@@ -50,12 +50,9 @@ def out_of_frame(flow: Tensor, temperature: float = OOF_TEMPERATURE,
                  margin: float = OOF_MARGIN) -> Tensor:
     """Soft mask (B, 1, H, W) of pixels whose match p + flow(p) falls outside the frame."""
     _, _, h, w = flow.shape
-    c = sample_coords(flow)  # [B, H, W, 2]
+    x, y = sample_coords(flow)  # [B, H, W] each
     # signed distance inside the frame [0, w-1] x [0, h-1]; negative outside
-    inside = torch.minimum(
-        torch.minimum(c[..., 0], (w - 1) - c[..., 0]),
-        torch.minimum(c[..., 1], (h - 1) - c[..., 1]),
-    )
+    inside = torch.minimum(torch.minimum(x, (w - 1) - x), torch.minimum(y, (h - 1) - y))
     return torch.sigmoid(-(inside + margin) / temperature).unsqueeze(1)
 
 
