@@ -37,8 +37,9 @@ def match_error(src: Tensor, dst: Tensor, flow: Tensor, radius: int = SELECT_RAD
     err = (src - backward_warp(dst, flow)).abs().mean(1, keepdim=True)
     if radius == 0:
         return err
-    padded = F.pad(err, (radius,) * 4, mode="replicate")
-    return F.avg_pool2d(padded, 2 * radius + 1, stride=1)
+    side = 2 * radius + 1
+    padded = F.pad(err, (radius,) * 4, mode="replicate")  # the box as two 1-D passes
+    return F.avg_pool2d(F.avg_pool2d(padded, (1, side), stride=1), (side, 1), stride=1)
 
 
 def select_flows(imgs: Tensor, flows: list[Tensor], radius: int = SELECT_RADIUS) -> Tensor:
@@ -58,9 +59,9 @@ def select_flows(imgs: Tensor, flows: list[Tensor], radius: int = SELECT_RADIUS)
         return flows[0]
     b = imgs.shape[0] // 2
     other = torch.cat([imgs[b:], imgs[:b]], 0)  # the frame each row's flow points into
-    errs = torch.cat([match_error(imgs, other, f, radius) for f in flows], 1)  # [2B, M, h, w]
-    best = errs.argmin(1, keepdim=True)  # the first minimum: ties keep the finer hypothesis
-    chosen = flows[0]
-    for i, f in enumerate(flows[1:], 1):
-        chosen = torch.where(best == i, f, chosen)
+    chosen, best = flows[0], match_error(imgs, other, flows[0], radius)
+    for f in flows[1:]:  # a running minimum (argmin over a short dim is slow on the CPU)
+        err = match_error(imgs, other, f, radius)
+        better = err < best  # strict: ties keep the earlier, finer hypothesis
+        chosen, best = torch.where(better, f, chosen), torch.minimum(err, best)
     return chosen
