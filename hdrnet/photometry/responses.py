@@ -73,6 +73,18 @@ def _power(x: Tensor, exponent: float) -> Tensor:
     return torch.exp(torch.log(x) * exponent)
 
 
+def _power_fresh(x: Tensor, exponent: float, ceiling: float | None = None) -> Tensor:
+    """:func:`_power` of a tensor the caller has just made (e.g. by a clamp) and does not keep,
+    then clamped at ``ceiling`` if given: in place where autograd needs none of it
+    (inference), which saves an allocation and a pass over fresh memory per step; the same
+    values either way."""
+    if torch.is_grad_enabled() and x.requires_grad:
+        y = _power(x, exponent)
+        return y if ceiling is None else y.clamp_max(ceiling)
+    y = x.log_().mul_(exponent).exp_()
+    return y if ceiling is None else y.clamp_max_(ceiling)
+
+
 class GammaResponse(Response):
     """y = x^(1/γ); γ = 2.2 unless set."""
 
@@ -83,10 +95,11 @@ class GammaResponse(Response):
 
     def forward(self, x: Tensor) -> Tensor:
         # the small offset keeps the gradient finite at 0
-        return _power(x.clamp(0.0, 1.0).add(_EPS), 1.0 / self.gamma).clamp(0.0, 1.0)
+        # exp() > 0, so only the ceiling needs clamping after the power
+        return _power_fresh(x.clamp(0.0, 1.0).add_(_EPS), 1.0 / self.gamma, ceiling=1.0)
 
     def inverse(self, y: Tensor) -> Tensor:
-        return _power(y.clamp(torch.finfo(y.dtype).tiny, 1.0), self.gamma)
+        return _power_fresh(y.clamp(torch.finfo(y.dtype).tiny, 1.0), self.gamma)
 
     def __repr__(self) -> str:
         return f"GammaResponse(gamma={self.gamma})"
