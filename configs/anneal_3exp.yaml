@@ -1,0 +1,36 @@
+# Second fine-tune of the shipped 3-exposure model (EV -2, 0, +2): finetune_3exp.yaml's data
+# from fresh windows (data seed 2), starting from the shipped 3-exposure weights, with a lower
+# learning rate annealed to the floor over the run.
+#   hdrnet fit -c configs/anneal_3exp.yaml
+# Everything is finetune_3exp.yaml's except the dotted keys below.
+config: finetune_3exp.yaml
+seed_everything: 2
+trainer.max_steps: 350
+trainer.max_time: "00:01:50:00"
+trainer.val_check_interval: 100
+trainer.logger.init_args.name: anneal_3exp
+trainer.callbacks:
+  - class_path: hdrnet.training_safety.AtomicModelCheckpoint
+    init_args:
+      dirpath: checkpoints/anneal_3exp
+      filename: "step{step:06d}"
+      auto_insert_metric_name: false
+      every_n_train_steps: 25
+      save_last: true
+      save_top_k: -1
+  - class_path: lightning.pytorch.callbacks.LearningRateMonitor
+    init_args:
+      logging_interval: step
+model.weights: default
+model.transfer_weights: null
+model.optimizer:
+  class_path: torch.optim.AdamW
+  init_args:
+    lr: 0.0001
+    weight_decay: 0.0001
+model.scheduler:
+  class_path: torch.optim.lr_scheduler.CosineAnnealingLR
+  init_args:
+    T_max: 350
+    eta_min: 0.000005
+data.seed: 2
