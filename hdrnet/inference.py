@@ -267,7 +267,7 @@ class Reconstructor:
                                 torch.stack([frame_cache[i].ev[0] for i in idx])[None])
                 hdr = self.net(window, Flows(tuple(f for f, _ in flows),
                                              tuple(b for _, b in flows), between),
-                               scales=scale, tile=self._tile(h, w))["hdr"]
+                               scales=scale, tile=self._tile(h, w), intermediates=False)["hdr"]
             yield n, hdr[0].float().cpu()
             # keep only what later windows can still use: memory stays flat
             lowest = n + 1 - (k - 1)

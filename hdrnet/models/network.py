@@ -229,8 +229,8 @@ class HDRNet(nn.Module):
 
     # ------------------------------------------------------------------ graph
     def forward(self, frames: Frames, flows: Flows | None = None, *, scales: Scales = NATIVE,
-                ablation: Ablation = FULL, tile: int | None = None, flow_levels: bool = False
-                ) -> dict[str, Tensor | list[Tensor]]:
+                ablation: Ablation = FULL, tile: int | None = None, flow_levels: bool = False,
+                intermediates: bool = True) -> dict[str, Tensor | list[Tensor]]:
         """Reconstruct the HDR frame of the reference (window centre).
 
         Args:
@@ -243,6 +243,8 @@ class HDRNet(nn.Module):
                 (:mod:`hdrnet.models.tiling`), so memory is bounded by the tile; then only
                 ``hdr`` is returned. None: the whole frame at once.
             flow_levels: also return the flow pyramid (full resolution) for the flow loss.
+            intermediates: False returns ``hdr`` alone (and the flow levels if asked), so no
+                intermediate result is stacked or kept beyond its last use (inference).
 
         Returns:
             dict with ``hdr`` (B, 3, H, W) in EV-0 units and the intermediate results of
@@ -267,7 +269,7 @@ class HDRNet(nn.Module):
             return {"hdr": reconstruct_tiled(self, frames, flows, tile, scales=scales,
                                              ablation=ablation)}
         out = self.reconstruct(frames.stacked(codes=False), flows.stacked(), scales=scales,
-                               ablation=ablation)
+                               ablation=ablation, intermediates=intermediates)
         return {**out, **levels}
 
     def window_flows(self, frames: Frames, scales: Scales = NATIVE, ablation: Ablation = FULL,
@@ -343,7 +345,7 @@ class HDRNet(nn.Module):
                              f"got {ldr.shape[-1]}x{ldr.shape[-2]}")
 
     def reconstruct(self, frames: Frames, flows: Flows, *, scales: Scales = NATIVE,
-                    ablation: Ablation = FULL) -> dict[str, Tensor]:
+                    ablation: Ablation = FULL, intermediates: bool = True) -> dict[str, Tensor]:
         """Warp, fix occlusions, refine and merge a stacked window, given its flows. Reads the
         frames' linear values and EVs only (``frames.ldr`` may be None).
 
@@ -353,7 +355,7 @@ class HDRNet(nn.Module):
             (B, K-1, 3, H, W) the reference re-exposed to it, ``warped`` (B, K-1, 2, 3, H, W)
             the occlusion-fixed warped neighbours and ``occlusion`` (B, K-1, 2, 1, H, W) their
             masks (canonical codes); the flows ``flow_ref_to``, ``flow_to_ref`` (B, N, 2, H, W)
-            after the unseen fill.
+            after the unseen fill. ``intermediates=False``: ``hdr`` alone.
         """
         lin, ev = frames.lin, frames.ev
         flow_ref_to, flow_to_ref = flows.ref_to, flows.to_ref
@@ -403,6 +405,8 @@ class HDRNet(nn.Module):
                               ev_k - ev_ref.repeat(k),
                               learned=self.refinement and ablation.refinement,
                               scale=self.refine.scale * scales.heads)
+        if not intermediates:
+            del ref_matched, ref_lin  # the largest inputs of the refinement, not of the merge
 
         def per_group(x: Tensor) -> Tensor:  # [kB, ...] -> [B, k, ...]
             return x.reshape(k, b, *x.shape[1:]).transpose(0, 1)
@@ -412,6 +416,8 @@ class HDRNet(nn.Module):
                                     per_group(ev_k), learned=ablation.learned_merge,
                                     scale=self.merge.scale * scales.heads,
                                     linear=(per_group(warp_a), per_group(warp_b)))
+        if not intermediates:
+            return {"hdr": hdr}
         return {
             "hdr": hdr,
             "missing": per_group(missing),

@@ -121,7 +121,7 @@ def reconstruct_tiled(net: HDRNet, frames: Frames, flows: Flows, tile: int | Non
     h, w = frames.size
     if tile is None or (h <= tile and w <= tile):
         return net.reconstruct(frames.stacked(codes=False), flows.stacked(), scales=scales,
-                               ablation=ablation)["hdr"]
+                               ablation=ablation, intermediates=False)["hdr"]
     if tile < 1:
         raise ValueError(f"tile must be a positive number of pixels, got {tile}")
     margin = context_margin(net, scales) if margin is None else int(margin)
@@ -141,7 +141,7 @@ def reconstruct_tiled(net: HDRNet, frames: Frames, flows: Flows, tile: int | Non
         cy0, cx0 = cy0 - cy0 % align, cx0 - cx0 % align
         box = (cy0, cy1, cx0, cx1)
         part = net.reconstruct(frames.stacked(box, codes=False), flows.stacked(box), scales=scales,
-                               ablation=ablation)["hdr"]
+                               ablation=ablation, intermediates=False)["hdr"]
         if out is None:
             out = part.new_empty((*part.shape[:-2], h, w))
         out[..., y0:y1, x0:x1] = part[..., y0 - cy0:y1 - cy0, x0 - cx0:x1 - cx0]
