@@ -196,7 +196,8 @@ def evaluate(args: argparse.Namespace) -> list[dict]:
             methods = [m for m in methods if m in args.methods.split(",")]
         scores: dict[str, dict[str, list[float]]] = {m: {} for m in methods}
         seconds: dict[str, float] = {m: 0.0 for m in methods}
-        for s, sample in ((s, ds[s]) for s in range(args.samples) for ds in sets):
+        for s, phase_i, sample in ((s, i, ds[s]) for s in range(args.samples)
+                                   for i, ds in enumerate(sets)):
             ev_min = float(sample["ev"].min())
             c = sample["ev"].shape[0] // 2
             # which exposure of the cycle the reference is: 0 = the darkest
@@ -214,7 +215,8 @@ def evaluate(args: argparse.Namespace) -> list[dict]:
                 met[f"psnr_t_ref{ref_type}"] = met["psnr_t"]
                 for name, v in met.items():
                     scores[m].setdefault(name, []).append(float(v))
-            if s == 0 and len(grid_rows) < 4 and max(hw) <= 512 and {"hdrnet", "dis"} <= set(outs):
+            first = s == 0 and phase_i == 0
+            if first and len(grid_rows) < 4 and max(hw) <= 512 and {"hdrnet", "dis"} <= set(outs):
                 hdr, flow = outs["hdrnet"]
                 err = (torch.from_numpy(_tm(hdr, ev_min) - _tm(sample["hdr"], ev_min))
                        .abs().mean(-1, keepdim=True) * 5).clamp(0, 1).expand(-1, -1, 3).numpy()

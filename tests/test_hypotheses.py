@@ -66,3 +66,27 @@ def test_network_runs_with_and_without_the_coarse_hypothesis() -> None:
         off_cfg = off_net.eval()(frames)["flow_ref_to"]
     torch.testing.assert_close(off, off_cfg)
     assert not torch.equal(on, off)  # random weights: the coarse CNN's flow wins somewhere
+
+
+def test_without_the_coarse_hypothesis_the_flow_is_interpolated_once() -> None:
+    """Switched off, pair_flows is the flow CNN's last level resized straight to the frame,
+    at every flow scale (no detour through the CNN's input grid)."""
+    from hdrnet.models.layers import crop_to, downsample, pad_to_multiple
+    from hdrnet.models.warp import resize_flow
+
+    net = tiny_net()
+    g = torch.Generator().manual_seed(2)
+    lin = torch.rand(2, 1, 3, 37, 53, generator=g)
+    ev = torch.tensor([[1.0], [-2.0]])
+    with torch.no_grad():
+        for scale in (1, 2):
+            f_ab, _, _ = net.pair_flows(lin[0], ev[0], lin[0], lin[1], ev[1], lin[1],
+                                        flow_scale=scale,
+                                        ablation=Ablation(coarse_hypothesis=False))
+            imgs = torch.cat(net.flow_inputs(*(downsample(pad_to_multiple(x, 16 * scale)[0], scale)
+                                               if x.ndim == 4 else x for x in
+                                               (lin[0], ev[0], lin[0], lin[1], ev[1], lin[1])))[:2])
+            last = net._flow_pyramid(imgs, torch.tensor([False, True]))[-1]
+            padded = (imgs.shape[-2] * scale, imgs.shape[-1] * scale)
+            want = crop_to(resize_flow(last, padded), (37, 53))[:1]
+            torch.testing.assert_close(f_ab, want)

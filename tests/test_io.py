@@ -701,3 +701,13 @@ def test_video_corrupt(tmp_path: Path) -> None:
     with pytest.raises(InputError, match="notes.txt: is neither a folder of frames nor a video"):
         (tmp_path / "notes.txt").write_text("hi")
         LDRSequence(tmp_path / "notes.txt", exposures="-2,1")
+
+
+def test_bigtiff_and_empty_frames(tmp_path: Path, rng: np.random.Generator) -> None:
+    codes = rng.integers(0, 65536, (8, 8, 3)).astype(np.uint16)
+    tifffile.imwrite(tmp_path / "big.tif", codes, bigtiff=True, photometric="rgb")
+    image, bits = read_ldr(tmp_path / "big.tif")
+    assert bits == 16 and np.array_equal(np.rint(image * 65535).astype(np.uint16), codes)
+    (tmp_path / "empty.png").write_bytes(b"")
+    with pytest.raises(InputError, match="empty.png: file is empty"):
+        read_ldr(tmp_path / "empty.png")

@@ -89,6 +89,8 @@ def _check_signature(path: Path, codec: Codec) -> None:
         raise InputError(path, f"cannot read ({exc.strerror or exc})") from None
     if any(head.startswith(m) for m in codec.magic):
         return
+    if not head:
+        raise InputError(path, "file is empty")
     actual = next((c.name for c in CODECS if any(head.startswith(m) for m in c.magic)), None)
     if actual is not None:
         raise InputError(path, f"is not a {codec.name} file: its content is {actual} (rename it "

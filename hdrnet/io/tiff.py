@@ -145,5 +145,7 @@ def write(tmp: Path, codes: np.ndarray, bits: int, quality: int) -> None:
     tifffile.imwrite(tmp, codes, photometric="rgb", compression="zlib")
 
 
-CODEC = Codec(name="TIFF", extensions=(".tif", ".tiff"), magic=(b"II*\x00", b"MM\x00*"),
+#: classic TIFF and BigTIFF, little- and big-endian
+SIGNATURES = (b"II*\x00", b"MM\x00*", b"II+\x00", b"MM\x00+")
+CODEC = Codec(name="TIFF", extensions=(".tif", ".tiff"), magic=SIGNATURES,
               write_bits=(8, 16), probe=probe, decode=decode, write=write)

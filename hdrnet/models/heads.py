@@ -60,6 +60,10 @@ def _blend(logits: Tensor, candidates: Sequence[Tensor], gains: Tensor | None = 
 
     Accumulated candidate by candidate: no (B, M, C, H, W) stack is built or multiplied, which
     halves the full-resolution memory traffic of the blend."""
+    if isinstance(candidates, Tensor):  # a (B, M, C, H, W) stack: its M candidates
+        candidates = candidates.unbind(1)
+    if len(candidates) != logits.shape[1]:
+        raise ValueError(f"{len(candidates)} candidates for {logits.shape[1]} weight maps")
     w = torch.softmax(logits, dim=1)
     if gains is not None:
         w = w * gains.view(*gains.shape, 1, 1)
@@ -169,6 +173,8 @@ class MergeHead(nn.Module):
         logits = torch.log(prior + PRIOR_EPS)
         if not learned:
             return _blend(logits, hdrs, gains)
+        if isinstance(features, Tensor):  # one (B, F, H, W) tensor
+            features = [features]
         out = _run_unet(self.net, features, self.scale if scale is None else int(scale))
         merged = _blend(logits + out[:, : self.num_candidates], hdrs, gains)
         return merged * torch.exp(MERGE_RESIDUAL * torch.tanh(out[:, self.num_candidates:]))

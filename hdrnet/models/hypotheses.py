@@ -6,8 +6,8 @@ the resolution, it reaches twice as far but resolves less detail. Each pixel kee
 hypothesis whose warp of the other (exposure-matched) frame matches its own neighbourhood
 best: the mean absolute difference of canonical codes over a (2r+1)² box. A tie keeps the
 first (finer) hypothesis, so where the frames cannot tell (flat or clipped regions) nothing
-changes. The choice is made on the flow CNN's input grid, and the chosen flow is upsampled to
-full resolution once, as a single flow would be: no full-resolution work is added.
+changes. The choice is made on the flow CNN's input grid, and the chosen flow is upsampled from
+there to full resolution: no full-resolution work is added.
 """
 
 from __future__ import annotations

@@ -204,12 +204,17 @@ class HDRNet(nn.Module):
         padded = (small.shape[-2] * flow_scale, small.shape[-1] * flow_scale)
         is_dark = torch.cat([a_is_dark, ~a_is_dark])
         pyramid = self._flow_pyramid(small, is_dark)
-        flows = [resize_flow(pyramid[-1], small.shape[-2:])]
         if self.coarse_hypothesis and ablation.coarse_hypothesis:
+            # both hypotheses onto the input grid, chosen there, the choice upsampled to the
+            # frame (at flow_scale > 1 the finer flow is thus interpolated twice, ~0.03 px)
             half, _ = pad_to_multiple(small, 2 * stride)
             coarse = self._flow_pyramid(downsample(half, 2), is_dark)[-1]
-            flows.append(crop_to(resize_flow(coarse, half.shape[-2:]), small.shape[-2:]))
-        flow = crop_to(resize_flow(select_flows(small, flows), padded), size)
+            chosen = select_flows(small, [
+                resize_flow(pyramid[-1], small.shape[-2:]),
+                crop_to(resize_flow(coarse, half.shape[-2:]), small.shape[-2:])])
+        else:
+            chosen = pyramid[-1]  # straight to the frame, one interpolation
+        flow = crop_to(resize_flow(chosen, padded), size)
         full = [crop_to(resize_flow(p, padded), size) for p in pyramid] if levels else []
         b = lin_a.shape[0]
         return flow[:b], flow[b:], full
