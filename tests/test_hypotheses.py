@@ -83,10 +83,9 @@ def test_without_the_coarse_hypothesis_the_flow_is_interpolated_once() -> None:
             f_ab, _, _ = net.pair_flows(lin[0], ev[0], lin[0], lin[1], ev[1], lin[1],
                                         flow_scale=scale,
                                         ablation=Ablation(coarse_hypothesis=False))
-            imgs = torch.cat(net.flow_inputs(*(downsample(pad_to_multiple(x, 16 * scale)[0], scale)
-                                               if x.ndim == 4 else x for x in
-                                               (lin[0], ev[0], lin[0], lin[1], ev[1], lin[1])))[:2])
-            last = net._flow_pyramid(imgs, torch.tensor([False, True]))[-1]
-            padded = (imgs.shape[-2] * scale, imgs.shape[-1] * scale)
+            full = torch.cat(net.flow_inputs(lin[0], ev[0], lin[0], lin[1], ev[1], lin[1])[:2])
+            full = pad_to_multiple(full, 16 * scale)[0]
+            last = net._flow_pyramid(downsample(full, scale), torch.tensor([False, True]))[-1]
+            padded = full.shape[-2:]
             want = crop_to(resize_flow(last, padded), (37, 53))[:1]
             torch.testing.assert_close(f_ab, want)

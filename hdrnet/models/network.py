@@ -190,18 +190,12 @@ class HDRNet(nn.Module):
         size = lin_a.shape[-2:]
         stride = self.flow_net.stride
 
-        def lo(x: Tensor) -> Tensor:  # onto the flow CNN's (padded) input grid
-            return downsample(pad_to_multiple(x, stride * flow_scale)[0], flow_scale)
-
-        # exposure matching on that grid: the full-resolution frames are only averaged down
-        # (at flow_scale 1, the training scale, this is the same as matching first)
-        if self.exposure_matched:
-            lin_a, lin_b = lo(lin_a), lo(lin_b)
-        else:
-            ldr_a, ldr_b = lo(ldr_a), lo(ldr_b)
+        # exposure matching at full resolution, then averaged down to the CNN's input grid:
+        # matching the averaged frames instead cost 0.5 dB PSNR-T on 720p photo scenes
         img_a, img_b, a_is_dark = self.flow_inputs(lin_a, ev_a, ldr_a, lin_b, ev_b, ldr_b)
-        small = torch.cat([img_a, img_b], 0)  # [2B, 3, h, w], the flow CNN's input grid
-        padded = (small.shape[-2] * flow_scale, small.shape[-1] * flow_scale)
+        imgs, _ = pad_to_multiple(torch.cat([img_a, img_b], 0), stride * flow_scale)
+        padded = imgs.shape[-2:]
+        small = downsample(imgs, flow_scale)  # [2B, 3, h, w], the flow CNN's input grid
         is_dark = torch.cat([a_is_dark, ~a_is_dark])
         pyramid = self._flow_pyramid(small, is_dark)
         if self.coarse_hypothesis and ablation.coarse_hypothesis:
