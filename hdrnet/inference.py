@@ -13,7 +13,7 @@ import contextlib
 import copy
 import functools
 from collections import OrderedDict
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 from typing import Callable, Iterator, Sequence
@@ -25,7 +25,7 @@ from torch import Tensor
 from hdrnet import validation
 from hdrnet.cycle import check_cycle, window_indices
 from hdrnet.models.inputs import Flows, Frames, Scales
-from hdrnet.models.network import HDRNet
+from hdrnet.models.network import HDRNet, match_gains
 from hdrnet.photometry import Response, get_response, linearize
 from hdrnet.validation import CheckpointError
 
@@ -145,6 +145,8 @@ class _Frame:
     ldr: Tensor  # [1, 3, H, W]
     lin: Tensor
     ev: Tensor  # [1]
+    #: (gain, flow scale) -> the frame as the flow CNN sees it (HDRNet.flow_image)
+    flow_images: dict = field(default_factory=dict)
 
 
 class Reconstructor:
@@ -235,7 +237,8 @@ class Reconstructor:
         evs = check_cycle(exposures, self.num_exposures)
         k = self.num_exposures
         frame_cache: OrderedDict[int, _Frame] = OrderedDict()
-        flow_cache: dict[tuple[int, int], tuple[Tensor, Tensor]] = {}
+        # (i, j) -> flows i->j, j->i; (i, j, "between") -> the unseen fill's
+        flow_cache: dict[tuple, tuple[Tensor, Tensor]] = {}
         scale = None
         todo = range(total) if only is None else sorted(set(int(i) for i in only))
         for n in todo:
@@ -260,7 +263,8 @@ class Reconstructor:
                 between = None
                 if (self.net.fills_unseen() and all(a != b for a, b in groups)
                         and any(evs[a] < evs[n] for a, _ in groups)):
-                    between = torch.stack([torch.stack(pair(a, b), 1) for a, b in groups], 1)
+                    between = torch.stack([torch.stack(self._between_flows(
+                        a, b, frame_cache, flow_cache, flow_scale), 1) for a, b in groups], 1)
                 # kept per frame: a tile stacks only its crops, no full-size window copy
                 window = Frames(tuple(frame_cache[i].ldr for i in idx),
                                 tuple(frame_cache[i].lin for i in idx),
@@ -277,17 +281,46 @@ class Reconstructor:
                 del flow_cache[key]
 
     def _pair_flows(self, i: int, j: int, frames: dict[int, _Frame],
-                    cache: dict[tuple[int, int], tuple[Tensor, Tensor]], flow_scale: int
+                    cache: dict[tuple, tuple[Tensor, Tensor]], flow_scale: int
                     ) -> tuple[Tensor, Tensor]:
         """Flows i->j and j->i, each pair computed once and cached under (min, max)."""
         key = (min(i, j), max(i, j))
         if key not in cache:
             a, b = frames[key[0]], frames[key[1]]
             f_ab, f_ba, _ = self.net.pair_flows(a.lin, a.ev, a.ldr, b.lin, b.ev, b.ldr,
-                                                flow_scale=flow_scale)
+                                                flow_scale=flow_scale,
+                                                images=self._flow_images(a, b, flow_scale))
             cache[key] = (f_ab.float(), f_ba.float())
         f_ab, f_ba = cache[key]
         return (f_ab, f_ba) if key[0] == i else (f_ba, f_ab)
+
+    def _between_flows(self, a: int, b: int, frames: dict[int, _Frame],
+                       cache: dict[tuple, tuple[Tensor, Tensor]], flow_scale: int
+                       ) -> tuple[Tensor, Tensor]:
+        """Flows a->b and b->a of the unseen fill (:meth:`HDRNet.between_flows`), computed
+        once and cached under (min, max, "between")."""
+        key = (min(a, b), max(a, b), "between")
+        if key not in cache:
+            fa, fb = frames[key[0]], frames[key[1]]
+            f_ab, f_ba = self.net.between_flows(
+                fa.lin, fa.ev, fa.ldr, fb.lin, fb.ev, fb.ldr, flow_scale=flow_scale,
+                images=self._flow_images(fa, fb, flow_scale))
+            cache[key] = (f_ab.float(), f_ba.float())
+        f_ab, f_ba = cache[key]
+        return (f_ab, f_ba) if key[0] == a else (f_ba, f_ab)
+
+    def _flow_images(self, a: _Frame, b: _Frame, flow_scale: int) -> tuple[Tensor, Tensor]:
+        """The pair's :meth:`HDRNet.flow_image`, each made once per frame, gain and scale (a
+        2-exposure frame meets two gains in three pairs)."""
+        gains = match_gains(a.ev, b.ev)
+        out = []
+        for frame, gain in zip((a, b), gains):
+            key = (float(gain), flow_scale)
+            if key not in frame.flow_images:
+                frame.flow_images[key] = self.net.flow_image(frame.lin, frame.ldr, gain,
+                                                             flow_scale)
+            out.append(frame.flow_images[key])
+        return out[0], out[1]
 
     def _tile(self, height: int, width: int) -> int | None:
         """Tile side for a frame size (None: untiled)."""

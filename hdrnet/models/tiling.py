@@ -64,8 +64,9 @@ def context_margin(net: HDRNet, scales: Scales = Scales()) -> int:
 
 
 def alignment(net: HDRNet, scales: Scales = Scales()) -> int:
-    """Crop origins are multiples of this: the heads' pooling grid in full-resolution pixels."""
-    return math.lcm(*_head_scales(net, scales)) * HEAD_UNET_MULTIPLE
+    """Crop origins are multiples of this: the heads' pooling grid in full-resolution pixels,
+    which also holds the flow CNN's grid (the occlusion tests and the unseen fill run there)."""
+    return math.lcm(*_head_scales(net, scales), net.flow_scale * scales.flow) * HEAD_UNET_MULTIPLE
 
 
 def tile_boxes(height: int, width: int, tile: int) -> Iterator[tuple[int, int, int, int]]:

@@ -28,6 +28,20 @@ def sample_coords(flow: Tensor) -> tuple[Tensor, Tensor]:
     return grid[..., 0] + flow[:, 0], grid[..., 1] + flow[:, 1]
 
 
+def _normalized_coords(flow: Tensor) -> tuple[Tensor, Tensor]:
+    """:func:`sample_coords` in grid_sample's normalised units (align_corners=True: -1 and 1
+    are the outermost pixel centres), each map made in one pass: the grid's coordinate plus
+    the flow times 2 / (side - 1). Normalising the pixel maps afterwards, as kornia's remap
+    does for pixel coordinates, takes several more full-resolution passes (a 3-channel 1080p
+    warp: 105 -> 41 ms on two threads)."""
+    _, _, h, w = flow.shape
+    xs = torch.linspace(-1.0, 1.0, w, dtype=flow.dtype, device=flow.device)
+    ys = torch.linspace(-1.0, 1.0, h, dtype=flow.dtype, device=flow.device)
+    map_x = torch.add(xs.view(1, 1, w), flow[:, 0], alpha=2.0 / max(w - 1, 1))
+    map_y = torch.add(ys.view(1, h, 1), flow[:, 1], alpha=2.0 / max(h - 1, 1))
+    return map_x, map_y
+
+
 def backward_warp(image: Tensor, flow: Tensor, padding_mode: str = "border") -> Tensor:
     """Warp ``image`` (the frame b) onto the frame a with ``flow`` a->b.
 
@@ -48,9 +62,9 @@ def backward_warp(image: Tensor, flow: Tensor, padding_mode: str = "border") -> 
     KORNIA_CHECK_SHAPE(image, ["B", "C", "H", "W"])
     if flow.shape[-2:] != image.shape[-2:] or flow.shape[0] != image.shape[0]:
         raise ValueError(f"flow {tuple(flow.shape)} does not match image {tuple(image.shape)}")
-    map_x, map_y = sample_coords(flow)
-    return remap(image, map_x, map_y, mode="bilinear",
-                 padding_mode=padding_mode, align_corners=True)
+    map_x, map_y = _normalized_coords(flow)
+    return remap(image, map_x, map_y, mode="bilinear", padding_mode=padding_mode,
+                 align_corners=True, normalized_coordinates=True)
 
 
 def resize_flow(flow: Tensor, size: tuple[int, int]) -> Tensor:
@@ -68,6 +82,8 @@ def resize_flow(flow: Tensor, size: tuple[int, int]) -> Tensor:
     h, w = flow.shape[-2:]
     if (h, w) == tuple(size):
         return flow
-    out = F.interpolate(flow, size=size, mode="bilinear", align_corners=False)
-    scale = torch.tensor([size[1] / w, size[0] / h], dtype=out.dtype, device=out.device)
-    return out * scale.view(1, 2, 1, 1)
+    scale = torch.tensor([size[1] / w, size[0] / h], dtype=flow.dtype,
+                         device=flow.device).view(1, 2, 1, 1)
+    if size[0] * size[1] > h * w:  # interpolation is linear: scale on the smaller grid
+        return F.interpolate(flow * scale, size=size, mode="bilinear", align_corners=False)
+    return F.interpolate(flow, size=size, mode="bilinear", align_corners=False) * scale
