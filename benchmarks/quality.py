@@ -97,6 +97,7 @@ def oracle_hdr(net: HDRNet, sample: dict, scales: Scales = Scales()) -> torch.Te
 #: prior alone, the merge head as trained)
 ABLATIONS = {"no_unseen_fill": Ablation(unseen_fill=False),
              "no_coarse_hypothesis": Ablation(coarse_hypothesis=False),
+             "no_local_search": Ablation(local_search=False),
              "no_occlusion_fixing": Ablation(occlusion_fixing=False),
              "no_refinement": Ablation(refinement=False)}
 
@@ -190,6 +191,8 @@ def evaluate(args: argparse.Namespace) -> list[dict]:
             methods.insert(1, "no_unseen_fill")
         if net.coarse_hypothesis:
             methods.insert(1, "no_coarse_hypothesis")
+        if net.local_search:
+            methods.insert(1, "no_local_search")
         if cnn_only is not None and k == cnn_only.num_exposures:
             methods.insert(1, "cnn_only")
         if args.methods:
@@ -248,6 +251,7 @@ LABELS = {
     "hdrnet": "hdrnet (shipped model)",
     "no_unseen_fill": "hdrnet without the unseen fill",
     "no_coarse_hypothesis": "hdrnet without the coarse flow hypothesis",
+    "no_local_search": "hdrnet without the local flow search",
     "cnn_only": "hdrnet, CNN-only flow input (no exposure matching)",
     "no_occlusion_fixing": "hdrnet without occlusion fixing",
     "no_refinement": "hdrnet without refinement (its prior: visibility-weighted warps)",

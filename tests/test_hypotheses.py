@@ -5,9 +5,10 @@ from __future__ import annotations
 import torch
 from conftest import tiny_net
 
-from hdrnet.models.hypotheses import match_error, select_flows
+from hdrnet.models.hypotheses import match_error, refine_flows, select_flows
 from hdrnet.models.inputs import Ablation, Frames
-from hdrnet.models.network import HDRNet
+from hdrnet.models.network import HDRNet, match_gains
+from hdrnet.models.warp import backward_warp
 
 
 def _pair(shift: int, size: int = 64, seed: int = 0) -> torch.Tensor:
@@ -69,9 +70,9 @@ def test_network_runs_with_and_without_the_coarse_hypothesis() -> None:
 
 
 def test_without_the_coarse_hypothesis_the_flow_is_interpolated_once() -> None:
-    """Switched off, pair_flows is the flow CNN's last level resized straight to the frame,
-    at every flow scale (no detour through the CNN's input grid)."""
-    from hdrnet.models.layers import crop_to, downsample, pad_to_multiple
+    """Switched off (and the local search, which works on the CNN's input grid), pair_flows
+    is the flow CNN's last level resized straight to the frame, at every flow scale."""
+    from hdrnet.models.layers import crop_to
     from hdrnet.models.warp import resize_flow
 
     net = tiny_net()
@@ -82,10 +83,69 @@ def test_without_the_coarse_hypothesis_the_flow_is_interpolated_once() -> None:
         for scale in (1, 2):
             f_ab, _, _ = net.pair_flows(lin[0], ev[0], lin[0], lin[1], ev[1], lin[1],
                                         flow_scale=scale,
-                                        ablation=Ablation(coarse_hypothesis=False))
-            full = torch.cat(net.flow_inputs(lin[0], ev[0], lin[0], lin[1], ev[1], lin[1])[:2])
-            full = pad_to_multiple(full, 16 * scale)[0]
-            last = net._flow_pyramid(downsample(full, scale), torch.tensor([False, True]))[-1]
-            padded = full.shape[-2:]
+                                        ablation=Ablation(coarse_hypothesis=False,
+                                                          local_search=False))
+            gains = match_gains(ev[0], ev[1])
+            small = torch.cat([net.flow_image(lin[i], lin[i], gains[i], scale) for i in (0, 1)])
+            last = net._flow_pyramid(small, torch.tensor([False, True]))[-1]
+            padded = (small.shape[-2] * scale, small.shape[-1] * scale)
             want = crop_to(resize_flow(last, padded), (37, 53))[:1]
             torch.testing.assert_close(f_ab, want)
+
+
+def _shifted_pair(dx: float, size: int = 48, seed: int = 3) -> torch.Tensor:
+    """A smooth texture and the same sampled dx px to the right: (2, 3, H, W), flow a->b is
+    (dx, 0) and b->a (-dx, 0) away from the borders."""
+    g = torch.Generator().manual_seed(seed)
+    coarse = torch.rand(1, 3, size // 4, size // 4, generator=g)
+    b = torch.nn.functional.interpolate(coarse, size=(size, size), mode="bicubic",
+                                        align_corners=False).clamp(0, 1)
+    a = backward_warp(b, _uniform(dx, 1, size))
+    return torch.cat([a, b], 0)
+
+
+def test_local_search_recovers_a_small_residual_to_sub_pixel() -> None:
+    imgs = _shifted_pair(2.3)
+    true = torch.cat([_uniform(2.3, 1, 48), _uniform(-2.3, 1, 48)])
+    start = torch.cat([_uniform(0.5, 1, 48), _uniform(-0.5, 1, 48)])  # 1.8 px off
+    got = refine_flows(imgs, start)
+    inner = (..., slice(10, -10), slice(10, -10))
+    before = (start - true)[inner].norm(dim=1).mean()  # end-point error, px
+    after = (got - true)[inner].norm(dim=1).mean()
+    assert float(before) > 1.7 and float(after) < 0.25, (float(before), float(after))
+
+
+def test_local_search_lowers_the_matching_error_from_a_bad_start() -> None:
+    imgs = _shifted_pair(1.7)
+    b = imgs.shape[0] // 2
+    other = torch.cat([imgs[b:], imgs[:b]])
+    start = torch.zeros(2, 2, 48, 48)  # 1.7 px off, and 1.7 px too far for one round
+    got = refine_flows(imgs, start)
+    inner = (..., slice(8, -8), slice(8, -8))
+    before = match_error(imgs, other, start)[inner].mean()
+    after = match_error(imgs, other, got)[inner].mean()
+    assert float(after) < 0.5 * float(before), (float(before), float(after))
+
+
+def test_local_search_keeps_the_flow_where_nothing_can_be_matched() -> None:
+    flat = torch.full((2, 3, 32, 32), 0.9)  # clipped or flat: every shift matches as well
+    flow = torch.full((2, 2, 32, 32), 1.25)
+    # to float rounding: a bilinear warp of a flat image is flat within 6e-8
+    torch.testing.assert_close(refine_flows(flat, flow), flow, rtol=0.0, atol=1e-4)
+
+
+def test_the_local_search_can_be_switched_off() -> None:
+    net = tiny_net()
+    assert net.local_search  # on by default, and for weights saved before it existed
+    g = torch.Generator().manual_seed(2)
+    lin = torch.rand(2, 1, 3, 64, 64, generator=g)
+    ev = torch.tensor([[-2.0], [1.0]])
+    with torch.no_grad():
+        on = net.pair_flows(lin[0], ev[0], lin[0], lin[1], ev[1], lin[1])[0]
+        off = net.pair_flows(lin[0], ev[0], lin[0], lin[1], ev[1], lin[1],
+                             ablation=Ablation(local_search=False))[0]
+        off_net = HDRNet(**{**net.config, "local_search": False})
+        off_net.load_state_dict(net.state_dict())
+        assert torch.equal(off, off_net.pair_flows(lin[0], ev[0], lin[0], lin[1], ev[1],
+                                                   lin[1])[0])
+    assert not torch.equal(on, off)

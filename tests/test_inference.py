@@ -49,7 +49,12 @@ def test_stream_equals_batch(k):
         ldr = frames[idx].permute(0, 3, 1, 2)[None]
         ev = torch.tensor([[evs[i] for i in idx]])
         batch = rec.window_batch(ldr, ev)[0]
-        assert torch.allclose(streamed[n], batch, atol=1e-5), n
+        # the local search's per-pixel choices can flip on float rounding that differs between
+        # batch sizes (noise frames have no clear best shift): a few values move, none far;
+        # a wrong pair or direction would change most of them
+        diff = (streamed[n] - batch).abs()
+        assert float(diff.max()) < 2e-3, n
+        assert float((diff > 1e-4).float().mean()) < 0.005, n
 
 
 def test_stream_computes_each_flow_once(monkeypatch):

@@ -215,8 +215,9 @@ def test_given_flows_equal_the_computed_ones():
 def test_tiny_overfit():
     """One fixed batch of two synthetic windows, 40 Adam steps: the loss must fall below 70 % of
     its start (measured: 0.104 -> 0.053). At initialisation the heads output their hand-made
-    priors exactly (zero-initialised last layers) and the flow is zero, so any fall comes from
-    learned weights; the batch is fixed and noiseless in time, so the curve is deterministic and
+    priors exactly (zero-initialised last layers) and the flow is zero (without the local
+    search, which finds flow with no weights: with it the loss starts at 0.064), so any fall
+    comes from learned weights; the batch is fixed and noiseless in time, so the curve is deterministic and
     a 30 % margin is far outside step-to-step jitter, yet reached in ~3 s on one core."""
     from torch.utils.data import default_collate
 
@@ -225,7 +226,7 @@ def test_tiny_overfit():
     torch.manual_seed(0)
     ds = SyntheticHDRVideoDataset(2, size=64, seed=5)
     batch = default_collate([ds[0], ds[1]])
-    net = HDRNet(**TINY)
+    net = HDRNet(**TINY, local_search=False)
     loss_fn = HDRLoss(ec_motion=0, flow=0)
     opt = torch.optim.Adam(net.parameters(), lr=3e-3)
     losses = []

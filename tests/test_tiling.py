@@ -26,10 +26,12 @@ def _window(h, w, seed=0, motion=6.0):
     ev = torch.tensor([[1.0, -2.0, 1.0]])
     lin = get_response("srgb").inverse(ldr)
     with torch.inference_mode():
+        # the frames are unrelated images: the local search would make the flows noise
+        smooth = Ablation(local_search=False)
         f01, f10, _ = net.pair_flows(lin[:, 1], ev[:, 1], ldr[:, 1], lin[:, 0], ev[:, 0],
-                                     ldr[:, 0])
+                                     ldr[:, 0], ablation=smooth)
         f21, f12, _ = net.pair_flows(lin[:, 1], ev[:, 1], ldr[:, 1], lin[:, 2], ev[:, 2],
-                                     ldr[:, 2])
+                                     ldr[:, 2], ablation=smooth)
     z = torch.zeros_like(f01)
     gain = motion / max(float(f01.abs().max()), float(f21.abs().max()), 1e-6)
     fr = torch.stack([f01 * gain, z, f21 * gain], 1)

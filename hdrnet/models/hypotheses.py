@@ -1,4 +1,5 @@
-"""Flow hypotheses: the flow CNN at its own resolution and at half of it, chosen per pixel.
+"""Flow hypotheses: the flow CNN at its own resolution and at half of it, chosen per pixel,
+then refined by a local search.
 
 The CNN's correlation reaches ±``max_displacement`` pixels at 1/8 of its input (±32 px at
 full resolution with the default 4), so motion beyond that is out of its reach; run at half
@@ -8,6 +9,14 @@ best: the mean absolute difference of canonical codes over a (2r+1)² box. A tie
 first (finer) hypothesis, so where the frames cannot tell (flat or clipped regions) nothing
 changes. The choice is made on the flow CNN's input grid, and the chosen flow is upsampled from
 there to full resolution: no full-resolution work is added.
+
+The local search (:func:`refine_flows`) is block matching around the chosen flow, as classical
+flow methods end with: every integer shift within ±SEARCH_RADIUS px is scored by the same
+box-averaged error, the best gets a sub-pixel offset from a parabola through its neighbours'
+errors, and the shifted flow replaces the old one where it matches better. The CNN's flow is
+coarse (its finest level is at half its input, then interpolated) and noisy where the
+exposure-matched reference is (a dark frame gained up), which a search over 9×9 boxes averages
+out. It has no weights either.
 """
 
 from __future__ import annotations
@@ -18,10 +27,22 @@ from torch import Tensor
 
 from hdrnet.models.warp import backward_warp
 
-__all__ = ["match_error", "select_flows"]
+__all__ = ["match_error", "select_flows", "refine_flows"]
 
 #: half side of the box over which the matching error is averaged, in flow-input pixels
 SELECT_RADIUS = 4
+#: the local search tries every integer shift within ±SEARCH_RADIUS px (per axis) around the
+#: flow, in SEARCH_ROUNDS rounds, each around the last one's choice. 12 photo windows at 256²,
+#: 2 exposures, PSNR-T (PSNR-L) slow / fast: one round of ±2 px 30.87 (34.70) / 28.06 (29.09) dB,
+#: one of ±3 px 30.90 (34.79) / 28.14 (29.32), two of ±2 px 30.96 (34.79) / 28.36 (29.80); at
+#: 720p, rounds of ±1 px: (1, 1) 29.93 / 26.71, (1, 1, 1) 29.95 / 26.82 dB PSNR-T
+SEARCH_RADIUS = 2
+SEARCH_ROUNDS = 2
+#: per squared pixel of shift added to a shift's error (mean absolute code difference): where
+#: every shift matches about equally (flat, clipped or noisy regions) the search keeps the flow
+#: it had. 12 photo windows at 256², 2 exposures: 1e-6 / 1e-3 / 4e-3 gave PSNR-T 30.86 / 30.96 /
+#: 31.01 dB slow and 28.37 / 28.36 / 28.18 dB fast
+SEARCH_TIE_BREAK = 1e-3
 
 
 def match_error(src: Tensor, dst: Tensor, flow: Tensor, radius: int = SELECT_RADIUS) -> Tensor:
@@ -34,11 +55,15 @@ def match_error(src: Tensor, dst: Tensor, flow: Tensor, radius: int = SELECT_RAD
     Returns:
         (B, 1, H, W) mean absolute difference over channels, averaged over the box.
     """
-    err = (src - backward_warp(dst, flow)).abs().mean(1, keepdim=True)
+    return _box((src - backward_warp(dst, flow)).abs().mean(1, keepdim=True), radius)
+
+
+def _box(err: Tensor, radius: int) -> Tensor:
+    """Mean over a (2r+1)² box, edges replicated, as two 1-D passes."""
     if radius == 0:
         return err
     side = 2 * radius + 1
-    padded = F.pad(err, (radius,) * 4, mode="replicate")  # the box as two 1-D passes
+    padded = F.pad(err, (radius,) * 4, mode="replicate")
     return F.avg_pool2d(F.avg_pool2d(padded, (1, side), stride=1), (side, 1), stride=1)
 
 
@@ -65,3 +90,99 @@ def select_flows(imgs: Tensor, flows: list[Tensor], radius: int = SELECT_RADIUS)
         better = err < best  # strict: ties keep the earlier, finer hypothesis
         chosen, best = torch.where(better, f, chosen), torch.minimum(err, best)
     return chosen
+
+
+def _box_many(err: Tensor, radius: int) -> Tensor:
+    """:func:`_box` of (B, C, H, W) as differences of running sums, one axis at a time (for
+    nine error maps at 1080p's flow grid 12 ms, against 30 ms as depthwise convolutions and
+    57 ms as average pooling; within 2.5e-6 of them: float32 sums along one row or column)."""
+    side = 2 * radius + 1
+    h, w = err.shape[-2:]
+    # replicate-padded by radius, plus one leading zero so that sum[j + side] - sum[j] is the
+    # window of `side` values starting at j
+    rows = F.pad(err, (radius + 1, radius, 0, 0), mode="replicate")
+    rows[..., 0] = 0.0
+    rows = rows.cumsum(-1)
+    rows = rows[..., side:] - rows[..., :w]
+    cols = F.pad(rows, (0, 0, radius + 1, radius), mode="replicate")
+    cols[..., 0, :] = 0.0
+    cols = cols.cumsum(-2)
+    return (cols[..., side:, :] - cols[..., :h, :]).mul_(1.0 / (side * side))
+
+
+def _search_error(src: Tensor, dst: Tensor, flow: Tensor, radius: int) -> Tensor:
+    """:func:`match_error` with the search's box (:func:`_box_many`)."""
+    return _box_many((src - backward_warp(dst, flow)).abs().mean(1, keepdim=True), radius)
+
+
+def _search_step(src: Tensor, dst: Tensor, flow: Tensor, search: int, radius: int
+                 ) -> tuple[Tensor, Tensor]:
+    """The shift (B, 2, H, W) of ``flow`` among the integers within ±search px (per axis)
+    that :func:`match_error` scores best, with a sub-pixel offset (±0.5 px per axis) from a
+    parabola through the errors of its neighbours on each axis. Also returns the error of
+    ``flow`` itself (B, 1, H, W).
+
+    The shifts move ``dst`` warped once by ``flow`` rather than re-warping it: exact for a
+    flow that is constant over the box, which a smooth flow nearly is over a few pixels."""
+    b, c, h, w = src.shape
+    side = 2 * search + 1
+    warped = F.pad(backward_warp(dst, flow), (search,) * 4, mode="replicate")
+    shifts = [(dx, dy) for dy in range(-search, search + 1) for dx in range(-search, search + 1)]
+    # the absolute differences of every shift, summed over channels, written straight into
+    # the buffer the box filter pads (no per-shift maps, no concatenation)
+    diffs = src.new_empty((b, len(shifts), h, w))
+    scratch = torch.empty_like(src)
+    for j, (dx, dy) in enumerate(shifts):
+        torch.sub(src, warped[..., search + dy: search + dy + h, search + dx: search + dx + w],
+                  out=scratch)
+        torch.sum(scratch.abs_(), 1, out=diffs[:, j])
+    err = _box_many(diffs, radius).mul_(1.0 / c)  # [B, side², H, W], channel means
+    err += err.new_tensor([SEARCH_TIE_BREAK * (dx * dx + dy * dy)
+                           for dx, dy in shifts]).view(1, -1, 1, 1)
+    planes = err.unbind(1)  # argmin over channels as a running minimum (here 7x faster)
+    best, low = torch.zeros_like(planes[0], dtype=torch.long), planes[0]
+    for j in range(1, len(planes)):
+        best = torch.where(planes[j] < low, j, best)  # strict: ties keep the first (argmin's)
+        low = torch.minimum(low, planes[j])
+    best = best.unsqueeze(1)  # [B, 1, H, W], row-major over (dy, dx)
+    iy, ix = best // side, best % side
+
+    def at(y: Tensor, x: Tensor) -> Tensor:  # the error of shift (y, x), clamped to the grid
+        return err.gather(1, y.clamp(0, side - 1) * side + x.clamp(0, side - 1))
+
+    e0 = low.unsqueeze(1)
+    parts = []
+    for i, lo, hi in ((ix, at(iy, ix - 1), at(iy, ix + 1)), (iy, at(iy - 1, ix), at(iy + 1, ix))):
+        curve = lo + hi - 2.0 * e0  # > 0 at an interior minimum
+        offset = (0.5 * (lo - hi) / curve.clamp_min(1e-9)).clamp(-0.5, 0.5)
+        inside = (i > 0) & (i < side - 1) & (curve > 1e-9)
+        parts.append((i - search).to(flow.dtype) + torch.where(inside, offset, 0.0))
+    return torch.cat(parts, 1), planes[len(planes) // 2].unsqueeze(1)
+
+
+def refine_flows(imgs: Tensor, flow: Tensor, search: int = SEARCH_RADIUS,
+                 rounds: int = SEARCH_ROUNDS, radius: int = SELECT_RADIUS) -> Tensor:
+    """The local search: rounds of block matching around ``flow``, each keeping the shifted
+    flow only where it matches better (as :func:`select_flows`: ties keep the old). The shifts
+    are constants of the graph: training gradients pass through to ``flow`` unchanged.
+
+    Args:
+        imgs: (2B, 3, h, w) the pair's flow inputs, as for :func:`select_flows`.
+        flow: (2B, 2, h, w) on the same grid (a->b rows, then b->a).
+        search, rounds, radius: :data:`SEARCH_RADIUS`, :data:`SEARCH_ROUNDS`,
+            :data:`SELECT_RADIUS`.
+
+    Returns:
+        (2B, 2, h, w) the refined flows.
+    """
+    start = flow.detach()
+    with torch.no_grad():  # the search picks shifts; gradients reach the flow it started from
+        b = imgs.shape[0] // 2
+        src = imgs.detach()
+        other = torch.cat([src[b:], src[:b]], 0)
+        found = start
+        for _ in range(rounds):
+            shift, err = _search_step(src, other, found, search, radius)
+            moved = found + shift
+            found = torch.where(_search_error(src, other, moved, radius) < err, moved, found)
+    return flow + (found - start)

@@ -129,6 +129,8 @@ class Ablation:
         learned_merge: the learned merge head (off: its prior, a hat-weighted merge).
         coarse_hypothesis: the flow CNN also at half resolution, chosen per pixel
             (:mod:`hdrnet.models.hypotheses`).
+        local_search: the flow refined by block matching around it
+            (:func:`hdrnet.models.hypotheses.refine_flows`).
     """
 
     unseen_fill: bool = True
@@ -136,3 +138,4 @@ class Ablation:
     refinement: bool = True
     learned_merge: bool = True
     coarse_hypothesis: bool = True
+    local_search: bool = True

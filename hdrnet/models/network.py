@@ -19,7 +19,7 @@ from torch import Tensor, nn
 from hdrnet.cycle import frames_per_sample, group_offsets
 from hdrnet.models.flow_net import MultiExposureFlowNet
 from hdrnet.models.heads import MergeHead, RefineHead
-from hdrnet.models.hypotheses import select_flows
+from hdrnet.models.hypotheses import refine_flows, select_flows
 from hdrnet.models.inputs import Ablation, Flows, Frames, Scales
 from hdrnet.models.layers import crop_to, downsample, pad_to_multiple
 from hdrnet.models.occlusion import fill_occlusions, warp_with_mask
@@ -65,6 +65,8 @@ class HDRNet(nn.Module):
             large motion) and keep, per pixel, the flow whose warp matches better
             (:mod:`hdrnet.models.hypotheses`); no parameters, so any weights run with or
             without it.
+        local_search: refine the flow by block matching within ±2 px of the CNN's input
+            grid (:func:`hdrnet.models.hypotheses.refine_flows`); no parameters either.
 
     These three are the network's configuration (saved with its weights); a call switches
     parts off for itself with ``forward(..., ablation=Ablation(...))``, including the learned
@@ -90,6 +92,7 @@ class HDRNet(nn.Module):
         refinement: bool = True,
         unseen_fill: bool = True,
         coarse_hypothesis: bool = True,
+        local_search: bool = True,
     ) -> None:
         super().__init__()
         if num_exposures not in (2, 3):
@@ -109,6 +112,7 @@ class HDRNet(nn.Module):
             "refinement": bool(refinement),
             "unseen_fill": bool(unseen_fill),
             "coarse_hypothesis": bool(coarse_hypothesis),
+            "local_search": bool(local_search),
         }
         self.flow_net = MultiExposureFlowNet(tuple(feature_channels), tuple(fusion_channels),
                                              max_displacement)
@@ -148,38 +152,26 @@ class HDRNet(nn.Module):
         return self.config["coarse_hypothesis"]
 
     @property
+    def local_search(self) -> bool:
+        return self.config["local_search"]
+
+    @property
     def frames_per_sample(self) -> int:
         return frames_per_sample(self.num_exposures)
 
     # ------------------------------------------------------------------ flow
-    def flow_inputs(self, lin_a: Tensor, ev_a: Tensor, ldr_a: Tensor, lin_b: Tensor,
-                    ev_b: Tensor, ldr_b: Tensor) -> tuple[Tensor, Tensor, Tensor]:
-        """The two images the flow CNN sees for a pair (at full resolution), and which of them
-        is the darker.
-
-        Exposure-matched: the darker frame gained up to the brighter one's EV and clipped, both
-        in canonical codes. CNN-only: the raw codes.
-        """
-        gain_a, gain_b = match_gains(ev_a, ev_b)
-        return (self._flow_image(lin_a, ldr_a, gain_a), self._flow_image(lin_b, ldr_b, gain_b),
-                ev_a <= ev_b)
-
-    def _flow_image(self, lin: Tensor, ldr: Tensor, gain: Tensor) -> Tensor:
-        if not self.exposure_matched:
-            return ldr
-        return CANONICAL.forward((lin * gain.view(-1, 1, 1, 1)).clamp(0.0, 1.0))
-
     def flow_image(self, lin: Tensor, ldr: Tensor, gain: Tensor, flow_scale: int) -> Tensor:
         """One frame of a pair as the flow CNN sees it, on its input grid: exposure-matched
-        with ``gain`` (:func:`match_gains`) at full resolution, padded to the CNN's stride and
-        box-averaged by ``flow_scale``. (B, 3, H, W) -> (B, 3, h, w).
+        (the darker frame gained by ``gain`` (:func:`match_gains`) up to the brighter one's EV
+        and clipped, in canonical codes; CNN-only: the raw codes) at full resolution, padded to
+        the CNN's stride and box-averaged by ``flow_scale``. (B, 3, H, W) -> (B, 3, h, w).
 
         Exposure matching comes before the averaging: matching the averaged frames instead
         cost 0.5 dB PSNR-T on 720p photo scenes. A frame meets the same gain in several pairs
         (a streaming reconstructor computes it once: ``pair_flows(..., images=...)``)."""
-        img, _ = pad_to_multiple(self._flow_image(lin, ldr, gain),
-                                 self.flow_net.stride * flow_scale)
-        return downsample(img, flow_scale)
+        img = (CANONICAL.forward((lin * gain.view(-1, 1, 1, 1)).clamp(0.0, 1.0))
+               if self.exposure_matched else ldr)  # CNN-only: the raw codes
+        return downsample(pad_to_multiple(img, self.flow_net.stride * flow_scale)[0], flow_scale)
 
     def pair_flows(self, lin_a: Tensor, ev_a: Tensor, ldr_a: Tensor, lin_b: Tensor, ev_b: Tensor,
                    ldr_b: Tensor, *, flow_scale: int | None = None, levels: bool = False,
@@ -194,7 +186,8 @@ class HDRNet(nn.Module):
                 network's own ``flow_scale``).
             levels: also return every pyramid level upsampled to full resolution (for the
                 multi-scale flow loss; the levels of the finer hypothesis).
-            ablation: ``coarse_hypothesis=False`` runs the CNN at one resolution only.
+            ablation: ``coarse_hypothesis=False`` runs the CNN at one resolution only,
+                ``local_search=False`` keeps its flow as it is.
             images: the pair's :meth:`flow_image` at this ``flow_scale``, if already made
                 (then ``lin_*`` and ``ldr_*`` give only the frame size).
 
@@ -223,6 +216,8 @@ class HDRNet(nn.Module):
                 crop_to(resize_flow(coarse, half.shape[-2:]), small.shape[-2:])])
         else:
             chosen = pyramid[-1]  # straight to the frame, one interpolation
+        if self.local_search and ablation.local_search:
+            chosen = refine_flows(small, resize_flow(chosen, small.shape[-2:]))
         flow = crop_to(resize_flow(chosen, padded), size)
         full = [crop_to(resize_flow(p, padded), size) for p in pyramid] if levels else []
         b = lin_a.shape[0]
@@ -337,14 +332,13 @@ class HDRNet(nn.Module):
                       ev_b: Tensor, ldr_b: Tensor, *, flow_scale: int | None = None,
                       images: tuple[Tensor, Tensor] | None = None) -> tuple[Tensor, Tensor]:
         """Flows a->b and b->a between the two same-exposure neighbours of a missing exposure,
-        for the unseen fill: the flow CNN once, without the coarse hypothesis. The fill is
-        smooth (made on the flow grid, blended through a blurred mask); on 12 photo windows at
-        720p the second CNN pass changed its result by 0.01-0.03 dB PSNR-T, and running this
-        flow at twice the flow scale instead cost 0.3 dB on slow bright-reference frames."""
+        for the unseen fill: the flow CNN once, without the coarse hypothesis or the local
+        search. The fill is smooth (made on the flow grid, blended through a blurred mask); on
+        12 photo windows at 720p the coarse hypothesis changed its result by 0.01-0.03 dB
+        PSNR-T, and this flow at twice the flow scale cost 0.3 dB on slow bright references."""
+        once = Ablation(coarse_hypothesis=False, local_search=False)
         f_ab, f_ba, _ = self.pair_flows(lin_a, ev_a, ldr_a, lin_b, ev_b, ldr_b,
-                                        flow_scale=flow_scale,
-                                        ablation=Ablation(coarse_hypothesis=False),
-                                        images=images)
+                                        flow_scale=flow_scale, ablation=once, images=images)
         return f_ab, f_ba
 
     def group_frames(self, n: int) -> tuple[list[int], list[int]]:
