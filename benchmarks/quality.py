@@ -10,7 +10,8 @@ fast: 17 / 112 px at 720p), as the same scene filmed at a higher resolution move
 the training size run the flow CNN and heads at reduced resolution (``auto_scale``), as
 ``hdrnet reconstruct`` does. Besides the means over all windows, each row reports PSNR-T per
 reference exposure (low / high, or low / mid / high: the flicker between frames) and PSNR-L
-over the ground truth's brightest 4 % of pixels (the highlights).
+over the ground truth's brightest 4 % of pixels (the highlights; printed per reference exposure
+too, and in the JSON).
 
 Scores PSNR-T, PSNR-L and SSIM-T (shared/DESIGN.md; means over frames) of:
 - hdrnet (shipped model) and its ablations: without occlusion fixing, without refinement
@@ -216,6 +217,7 @@ def evaluate(args: argparse.Namespace) -> list[dict]:
                 met = hdr_metrics(hdr[None], sample["hdr"][None], ev_min)
                 met["psnr_l_bright"] = psnr_l_brightest(hdr[None], sample["hdr"][None], ev_min)
                 met[f"psnr_t_ref{ref_type}"] = met["psnr_t"]
+                met[f"psnr_l_bright_ref{ref_type}"] = met["psnr_l_bright"]
                 for name, v in met.items():
                     scores[m].setdefault(name, []).append(float(v))
             first = s == 0 and phase_i == 0
@@ -235,11 +237,14 @@ def evaluate(args: argparse.Namespace) -> list[dict]:
             row.update({name: float(np.mean(v)) for name, v in scores[m].items()})
             per_ref = [row[f"psnr_t_ref{i}"] for i in range(k) if f"psnr_t_ref{i}" in row]
             row["ref_spread"] = max(per_ref) - min(per_ref)
+            bright = [row[f"psnr_l_bright_ref{i}"] for i in range(k)
+                      if f"psnr_l_bright_ref{i}" in row]
             results.append(row)
             print(f"{k}-exp {size:>5s} {motion:6s} {m:22s} PSNR-T {row['psnr_t']:6.2f}  "
                   f"PSNR-L {row['psnr_l']:6.2f}  SSIM-T {row['ssim_t']:.4f}  "
                   f"highlights PSNR-L {row['psnr_l_bright']:6.2f}  "
-                  f"per reference {' / '.join(f'{v:.2f}' for v in per_ref)}")
+                  f"per reference {' / '.join(f'{v:.2f}' for v in per_ref)}  "
+                  f"highlights per reference {' / '.join(f'{v:.2f}' for v in bright)}")
     out = Path(args.output)
     out.parent.mkdir(parents=True, exist_ok=True)
     if grid_rows:
