@@ -168,3 +168,17 @@ def test_camera_shim_reexports_photometry():
     import hdrnet.camera as shim
 
     assert shim.__all__ and all(getattr(shim, n) is getattr(cam, n) for n in shim.__all__)
+
+
+def test_clip_consistency_drops_brighter_candidates_where_they_must_be_clipped():
+    from hdrnet.photometry import clip_consistency
+
+    ref = torch.tensor([0.05, 0.10, 0.20, 0.5]).view(1, 1, 1, 4).expand(1, 3, 1, 4)
+    # a neighbour 3 stops brighter clips where the reference exceeds 1/8 = 0.125; one 2 stops
+    # darker never does
+    w = clip_consistency(ref, torch.tensor([[8.0, 0.25]]))
+    assert w.shape == (1, 2, 1, 1, 4)
+    bright, dark = w[0, 0, 0, 0], w[0, 1, 0, 0]
+    assert torch.equal(bright[:2], torch.ones(2))  # 0.4 and 0.8 after the gain: inside its range
+    assert float(bright[2]) < 0.5 and float(bright[3]) == 0.0  # 1.6, 4.0: beyond its clip
+    assert torch.equal(dark, torch.ones(4))

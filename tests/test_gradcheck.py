@@ -29,6 +29,7 @@ from hdrnet.photometry import (
     SigmoidResponse,
     SRGBResponse,
     TabulatedResponse,
+    clip_consistency,
     hat_weight,
     merge_exposures,
 )
@@ -245,7 +246,10 @@ def test_untrained_hdrnet_with_zero_flow_is_the_classical_merge(ev_ref: float) -
     codes = torch.cat([CANONICAL.forward(lin[:, 1]).unsqueeze(1), missing, warped[:, :, 0],
                        warped[:, :, 1]], 1)
     cand_evs = torch.tensor([[ev_ref, ev_nb, ev_nb, ev_nb]])
-    vis = torch.cat([torch.ones(1, 2, 1, 32, 32), 1.0 - occ[:, 0]], 1)
+    # warps of a brighter neighbour also lose their weight where the reference says they
+    # must be clipped (clip_consistency)
+    seen = clip_consistency(lin[:, 1], torch.tensor([[2.0 ** (ev_nb - ev_ref)]]))[:, 0]
+    vis = torch.cat([torch.ones(1, 2, 1, 32, 32), (1.0 - occ[:, 0]) * seen], 1)
     want = _classical(codes, cand_evs, vis)
     # the network takes the candidates' HDR from their linear values where it has them, the
     # classical merge decodes their codes: the canonical curve's round trip is exact to 1e-6 in

@@ -25,7 +25,7 @@ from hdrnet.models.layers import crop_to, downsample, pad_to_multiple
 from hdrnet.models.occlusion import fill_occlusions, warp_with_mask
 from hdrnet.models.unseen import fill_unseen, unseen_fields
 from hdrnet.models.warp import resize_flow
-from hdrnet.photometry import GammaResponse, hat_weight
+from hdrnet.photometry import GammaResponse, clip_consistency, hat_weight
 
 __all__ = ["HDRNet", "CANONICAL", "group_offsets", "Frames", "Flows", "Scales", "Ablation"]
 
@@ -468,8 +468,9 @@ class HDRNet(nn.Module):
         else:  # no code -> linear round trip for the values that are linear already
             lins = [ref_lin, *(CANONICAL.inverse(m) for m in missing.unbind(1)),
                     *linear[0].unbind(1), *linear[1].unbind(1)]
+        seen = clip_consistency(ref_lin, torch.exp2(ev_k - ev_ref.unsqueeze(1)))  # [B, k, 1, H, W]
         vis = torch.cat([torch.ones_like(occ_a[:, :1]), torch.ones_like(occ_a),
-                         1.0 - occ_a, 1.0 - occ_b], 1).squeeze(2)  # [B, M, H, W]
+                         (1.0 - occ_a) * seen, (1.0 - occ_b) * seen], 1).squeeze(2)
         darkness = torch.exp2(-DARK_TIE_SHARPNESS * (evs - evs.amin(1, keepdim=True)))
         darkness = darkness.view(*evs.shape, 1, 1)
         hats = torch.cat([hat_weight(c) for c in codes], 1)  # [B, M, H, W]

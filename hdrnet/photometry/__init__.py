@@ -17,7 +17,7 @@ Modules, one job each:
 - :mod:`~hdrnet.photometry.exposure`: EVs and exposure times, noise, quantisation,
   :func:`expose`, :func:`linearize`, :func:`ldr_to_hdr`.
 - :mod:`~hdrnet.photometry.merge`: :func:`match_exposure`, :func:`hat_weight`,
-  :func:`well_exposedness`, :func:`merge_exposures`.
+  :func:`clip_consistency`, :func:`well_exposedness`, :func:`merge_exposures`.
 - :mod:`~hdrnet.photometry.tonemap`: :func:`normalize_hdr`, :func:`mu_law` and its inverse,
   :func:`tonemapped` (the two together: the metrics' domain).
 
@@ -34,7 +34,13 @@ from hdrnet.photometry.exposure import (
     linearize,
     quantize,
 )
-from hdrnet.photometry.merge import hat_weight, match_exposure, merge_exposures, well_exposedness
+from hdrnet.photometry.merge import (
+    clip_consistency,
+    hat_weight,
+    match_exposure,
+    merge_exposures,
+    well_exposedness,
+)
 from hdrnet.photometry.response_spec import get_response, load_response_table
 from hdrnet.photometry.responses import (
     GAMMA_LIMITS,
@@ -77,6 +83,7 @@ __all__ = [
     "match_exposure",
     "well_exposedness",
     "hat_weight",
+    "clip_consistency",
     "merge_exposures",
     "saturation_point",
     "normalize_hdr",
