@@ -128,8 +128,8 @@ def _search_step(src: Tensor, dst: Tensor, flow: Tensor, search: int, radius: in
     side = 2 * search + 1
     warped = F.pad(backward_warp(dst, flow), (search,) * 4, mode="replicate")
     shifts = [(dx, dy) for dy in range(-search, search + 1) for dx in range(-search, search + 1)]
-    # the absolute differences of every shift, summed over channels, written straight into
-    # the buffer the box filter pads (no per-shift maps, no concatenation)
+    # the absolute differences of every shift, summed over channels, written into one
+    # (B, side², H, W) buffer for the box filter (no per-shift maps, no concatenation)
     diffs = src.new_empty((b, len(shifts), h, w))
     scratch = torch.empty_like(src)
     for j, (dx, dy) in enumerate(shifts):
