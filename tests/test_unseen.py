@@ -16,6 +16,7 @@ from hdrnet.models.unseen import (
     CLIP_LO,
     MASK_BLUR,
     fill_unseen,
+    match_gate,
     neighbour_flows_to_ref,
     unseen_mask,
 )
@@ -45,6 +46,18 @@ def test_unseen_mask_marks_only_clipped_pixels() -> None:
     assert bool((m8 == 1.0).all())
     f, g = torch.zeros(1, 2, 32, 32), torch.ones(1, 2, 32, 32)
     torch.testing.assert_close(fill_unseen(f, g, m), m.expand_as(f))
+
+
+def test_match_gate_trusts_a_flow_that_aligns_the_neighbours() -> None:
+    # b is a shifted 3 px to the right: the flow a->b is +3 px in x
+    torch.manual_seed(0)
+    a = F.avg_pool2d(torch.rand(1, 3, 48, 48), 3, stride=1, padding=1)
+    b = torch.roll(a, 3, dims=-1)
+    right = torch.zeros(1, 2, 48, 48)
+    right[:, 0] = 3.0
+    inner = (slice(None), slice(None), slice(8, -8), slice(8, -8))
+    assert bool((match_gate(a, b, right)[inner] == 1.0).all())
+    assert float(match_gate(a, b, torch.zeros_like(right))[inner].max()) == 0.0
 
 
 def test_fill_changes_only_clipped_regions_of_a_bright_reference() -> None:

@@ -25,12 +25,10 @@ from hdrnet.models.layers import crop_to, downsample, pad_to_multiple
 from hdrnet.models.occlusion import fill_occlusions, warp_with_mask
 from hdrnet.models.unseen import fill_unseen, unseen_fields
 from hdrnet.models.warp import resize_flow
-from hdrnet.photometry import GammaResponse, clip_consistency, hat_weight
+from hdrnet.photometry import CANONICAL, clip_consistency, hat_weight
 
 __all__ = ["HDRNet", "CANONICAL", "group_offsets", "Frames", "Flows", "Scales", "Ablation"]
 
-#: the fixed curve of the heads' canonical codes
-CANONICAL = GammaResponse(2.2)
 #: merge prior: a tiny weight for the darker candidates, so that where every candidate is
 #: saturated the darkest one (which clips highest) wins; it falls by 2^-4 per stop brighter
 DARK_TIE_BREAK = 1e-3
@@ -332,11 +330,13 @@ class HDRNet(nn.Module):
                       ev_b: Tensor, ldr_b: Tensor, *, flow_scale: int | None = None,
                       images: tuple[Tensor, Tensor] | None = None) -> tuple[Tensor, Tensor]:
         """Flows a->b and b->a between the two same-exposure neighbours of a missing exposure,
-        for the unseen fill: the flow CNN once, without the coarse hypothesis or the local
-        search. The fill is smooth (made on the flow grid, blended through a blurred mask); on
-        12 photo windows at 720p the coarse hypothesis changed its result by 0.01-0.03 dB
-        PSNR-T, and this flow at twice the flow scale cost 0.3 dB on slow bright references."""
-        once = Ablation(coarse_hypothesis=False, local_search=False)
+        for the unseen fill: the flow CNN once, then the local search (no coarse hypothesis).
+        12 photo windows at 256², 2 exposures, PSNR-T / PSNR-L slow: the CNN alone 30.97 /
+        35.39 dB, with the search 31.00 / 36.15, with the coarse hypothesis too 30.98 / 36.06
+        (fast motion lost 0.14-0.16 dB PSNR-T with either, until the fill's match gate,
+        :func:`hdrnet.models.unseen.match_gate`); at twice the flow scale it cost 0.3 dB on
+        slow bright references at 720p."""
+        once = Ablation(coarse_hypothesis=False)
         f_ab, f_ba, _ = self.pair_flows(lin_a, ev_a, ldr_a, lin_b, ev_b, ldr_b,
                                         flow_scale=flow_scale, ablation=once, images=images)
         return f_ab, f_ba

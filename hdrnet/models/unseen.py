@@ -16,6 +16,12 @@ reference's flows need the neighbour flow at the reference's pixel, which lies b
 grids: one fixed-point step (sample flow_b->a where the reference pixel lands in b) removes most
 of that offset.
 
+A neighbour flow is trusted only where it is forward-backward consistent and where it aligns
+the two neighbours: they share one exposure and are not clipped where the reference is, so
+their box-averaged difference after the warp (:func:`match_gate`) tells a right flow from a
+wrong one exactly in the regions the fill is for. Fast motion (twice the per-frame motion
+between the two) often puts that flow out of the flow CNN's reach.
+
 Masks are soft and computed from the linear values the flow CNN's inputs come from, so nothing
 here has weights, and the whole step stays differentiable.
 """
@@ -26,10 +32,12 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
+from hdrnet.models.hypotheses import match_error
 from hdrnet.models.occlusion import fb_inconsistency
 from hdrnet.models.warp import backward_warp, resize_flow
+from hdrnet.photometry import CANONICAL
 
-__all__ = ["unseen_mask", "neighbour_flows_to_ref", "fill_unseen", "unseen_fields"]
+__all__ = ["unseen_mask", "neighbour_flows_to_ref", "fill_unseen", "match_gate", "unseen_fields"]
 
 #: a matched linear value counts as clipped from CLIP_LO (partly) to CLIP_HI (fully): the flow
 #: CNN's inputs are clipped at 1, and the last few percent below it carry little texture in
@@ -41,6 +49,13 @@ CLIP_HI = 0.97
 #: of a region the reference cannot see at all; a 2 px round-trip error still passes
 FB_ALPHA1 = 0.05
 FB_ALPHA2 = 4.0
+#: the neighbours' box-averaged mean absolute code difference after the warp by their flow
+#: (:func:`match_gate`): trusted fully below MATCH_LO, not at all above MATCH_HI. 12 photo
+#: windows at 256², 2 exposures, PSNR-T / PSNR-L slow, fast: no gate 31.00 / 36.15, 28.21 /
+#: 29.87 dB; (0.03, 0.08) 31.05 / 36.12, 28.31 / 29.97; (0.02, 0.05) 31.09 / 36.04,
+#: 28.34 / 30.00; (0.015, 0.04) 31.10 / 35.92, 28.36 / 30.01
+MATCH_LO = 0.02
+MATCH_HI = 0.05
 #: the mask is widened and softened by a box filter of this size (pixels), so that the fill
 #: also covers the blurred rim of a clipped region and does not switch abruptly
 MASK_BLUR = 5
@@ -89,6 +104,15 @@ def fill_unseen(flow: Tensor, substitute: Tensor, mask: Tensor) -> Tensor:
     return flow + mask * (substitute - flow)
 
 
+def match_gate(code_a: Tensor, code_b: Tensor, flow_ab: Tensor) -> Tensor:
+    """Soft trust (B, 1, H, W) in [0, 1] of ``flow_ab`` on a's grid: 1 where b warped onto a by
+    it matches a (box-averaged mean absolute difference of canonical codes at most
+    :data:`MATCH_LO`), 0 from :data:`MATCH_HI` on. ``code_a``, ``code_b``: (B, 3, H, W) of one
+    exposure."""
+    err = match_error(code_a, code_b, flow_ab)
+    return 1.0 - ((err - MATCH_LO) / (MATCH_HI - MATCH_LO)).clamp(0.0, 1.0)
+
+
 def unseen_fields(lin_ref: Tensor, lin_a: Tensor, lin_b: Tensor, between: Tensor, frac_a: Tensor,
                   darker: Tensor, gain: Tensor, scale: int = 1
                   ) -> tuple[tuple[Tensor, ...], tuple[Tensor, Tensor, Tensor]]:
@@ -118,9 +142,17 @@ def unseen_fields(lin_ref: Tensor, lin_a: Tensor, lin_b: Tensor, between: Tensor
     # thresholds in the small grid's pixels
     a2 = FB_ALPHA2 * (small[1] / size[1]) ** 2
     ok = darker.to(lin_ref.dtype).view(-1, 1, 1, 1)
-    ok_a = ok * (1.0 - fb_inconsistency(ab, ba, FB_ALPHA1, a2))  # a's grid
-    ok_b = ok * (1.0 - fb_inconsistency(ba, ab, FB_ALPHA1, a2))  # b's grid
-    masks = (0.5 * (ok_a + ok_b) * unseen_mask(lo(lin_ref), torch.ones_like(gain)),
+    # trusted where consistent both ways and where it aligns the neighbours (both of one
+    # exposure, not clipped where the reference is)
+    code_a = CANONICAL.forward(lo(lin_a).clamp(0.0, 1.0))
+    code_b = CANONICAL.forward(lo(lin_b).clamp(0.0, 1.0))
+    fb_a = ok * (1.0 - fb_inconsistency(ab, ba, FB_ALPHA1, a2))  # a's grid
+    fb_b = ok * (1.0 - fb_inconsistency(ba, ab, FB_ALPHA1, a2))  # b's grid
+    match_a, match_b = match_gate(code_a, code_b, ab), match_gate(code_b, code_a, ba)
+    ok_a, ok_b = fb_a * match_a, fb_b * match_b
+    # the reference's pixel: the match gates where it lands in a and in b
+    match_ref = 0.5 * (backward_warp(match_a, subs[0]) + backward_warp(match_b, subs[1]))
+    masks = (0.5 * (fb_a + fb_b) * match_ref * unseen_mask(lo(lin_ref), torch.ones_like(gain)),
              ok_a * unseen_mask(lo(lin_a), gain), ok_b * unseen_mask(lo(lin_b), gain))
     if small != size:
         subs = tuple(resize_flow(f, size) for f in subs)

@@ -43,6 +43,7 @@ from hdrnet.photometry.merge import (
 )
 from hdrnet.photometry.response_spec import get_response, load_response_table
 from hdrnet.photometry.responses import (
+    CANONICAL,
     GAMMA_LIMITS,
     MIN_TABLE_RISE,
     SIGMOID_N_LIMITS,
@@ -67,6 +68,7 @@ __all__ = [
     "Response",
     "LinearResponse",
     "GammaResponse",
+    "CANONICAL",
     "SRGBResponse",
     "SigmoidResponse",
     "TabulatedResponse",

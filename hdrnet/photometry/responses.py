@@ -202,3 +202,8 @@ class TabulatedResponse(Response):
 
     def __repr__(self) -> str:
         return f"TabulatedResponse({self.x.numel()} samples)"
+
+
+#: the fixed curve of the network's canonical codes: its heads, flow inputs and masks see
+#: linear values through it (also ``hdrnet.models.network.CANONICAL``)
+CANONICAL = GammaResponse(2.2)
