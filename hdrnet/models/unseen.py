@@ -144,8 +144,9 @@ def unseen_fields(lin_ref: Tensor, lin_a: Tensor, lin_b: Tensor, between: Tensor
     ok = darker.to(lin_ref.dtype).view(-1, 1, 1, 1)
     # trusted where consistent both ways and where it aligns the neighbours (both of one
     # exposure, not clipped where the reference is)
-    code_a = CANONICAL.forward(lo(lin_a).clamp(0.0, 1.0))
-    code_b = CANONICAL.forward(lo(lin_b).clamp(0.0, 1.0))
+    small_a, small_b = lo(lin_a), lo(lin_b)
+    code_a = CANONICAL.forward(small_a.clamp(0.0, 1.0))
+    code_b = CANONICAL.forward(small_b.clamp(0.0, 1.0))
     fb_a = ok * (1.0 - fb_inconsistency(ab, ba, FB_ALPHA1, a2))  # a's grid
     fb_b = ok * (1.0 - fb_inconsistency(ba, ab, FB_ALPHA1, a2))  # b's grid
     match_a, match_b = match_gate(code_a, code_b, ab), match_gate(code_b, code_a, ba)
@@ -153,7 +154,7 @@ def unseen_fields(lin_ref: Tensor, lin_a: Tensor, lin_b: Tensor, between: Tensor
     # the reference's pixel: the match gates where it lands in a and in b
     match_ref = 0.5 * (backward_warp(match_a, subs[0]) + backward_warp(match_b, subs[1]))
     masks = (0.5 * (fb_a + fb_b) * match_ref * unseen_mask(lo(lin_ref), torch.ones_like(gain)),
-             ok_a * unseen_mask(lo(lin_a), gain), ok_b * unseen_mask(lo(lin_b), gain))
+             ok_a * unseen_mask(small_a, gain), ok_b * unseen_mask(small_b, gain))
     if small != size:
         subs = tuple(resize_flow(f, size) for f in subs)
         masks = tuple(F.interpolate(m, size=size, mode="bilinear", align_corners=False)
