@@ -254,8 +254,10 @@ class Reconstructor:
             with self._autocast():
                 pair = functools.partial(self._pair_flows, frames=frame_cache, cache=flow_cache,
                                          flow_scale=flow_scale)  # (i, j) -> flows i->j, j->i
+                size = tuple(ref.ldr.shape[-2:])
                 zero = ref.ldr.new_zeros((1, 2, *ref.ldr.shape[-2:]))
-                flows = [pair(n, i) if i != n else (zero, zero) for i in idx]
+                flows = [tuple(self.net.flow_to_frame(f, size, flow_scale) for f in pair(n, i))
+                         if i != n else (zero, zero) for i in idx]
                 # the unseen fill's flows between the two neighbours of each missing exposure,
                 # needed only where they are darker than the reference (a dark reference is
                 # never filled); at a clip's ends both neighbours can be one frame: no fill
@@ -263,8 +265,9 @@ class Reconstructor:
                 between = None
                 if (self.net.fills_unseen() and all(a != b for a, b in groups)
                         and any(evs[a] < evs[n] for a, _ in groups)):
-                    between = torch.stack([torch.stack(self._between_flows(
-                        a, b, frame_cache, flow_cache, flow_scale), 1) for a, b in groups], 1)
+                    between = torch.stack([torch.stack([
+                        self.net.flow_to_frame(f, size, flow_scale) for f in self._between_flows(
+                            a, b, frame_cache, flow_cache, flow_scale)], 1) for a, b in groups], 1)
                 # kept per frame: a tile stacks only its crops, no full-size window copy
                 window = Frames(tuple(frame_cache[i].ldr for i in idx),
                                 tuple(frame_cache[i].lin for i in idx),
@@ -283,12 +286,14 @@ class Reconstructor:
     def _pair_flows(self, i: int, j: int, frames: dict[int, _Frame],
                     cache: dict[tuple, tuple[Tensor, Tensor]], flow_scale: int
                     ) -> tuple[Tensor, Tensor]:
-        """Flows i->j and j->i, each pair computed once and cached under (min, max)."""
+        """Flows i->j and j->i on the flow CNN's grid (:meth:`HDRNet.flow_to_frame` brings
+        them to the frame), each pair computed once and cached under (min, max): 1/flow_scale²
+        of full-resolution flows' memory."""
         key = (min(i, j), max(i, j))
         if key not in cache:
             a, b = frames[key[0]], frames[key[1]]
             f_ab, f_ba, _ = self.net.pair_flows(a.lin, a.ev, a.ldr, b.lin, b.ev, b.ldr,
-                                                flow_scale=flow_scale,
+                                                flow_scale=flow_scale, on_grid=True,
                                                 images=self._flow_images(a, b, flow_scale))
             cache[key] = (f_ab.float(), f_ba.float())
         f_ab, f_ba = cache[key]
@@ -297,14 +302,14 @@ class Reconstructor:
     def _between_flows(self, a: int, b: int, frames: dict[int, _Frame],
                        cache: dict[tuple, tuple[Tensor, Tensor]], flow_scale: int
                        ) -> tuple[Tensor, Tensor]:
-        """Flows a->b and b->a of the unseen fill (:meth:`HDRNet.between_flows`), computed
-        once and cached under (min, max, "between")."""
+        """Flows a->b and b->a of the unseen fill (:meth:`HDRNet.between_flows`) on the flow
+        CNN's grid, computed once and cached under (min, max, "between")."""
         key = (min(a, b), max(a, b), "between")
         if key not in cache:
             fa, fb = frames[key[0]], frames[key[1]]
             f_ab, f_ba = self.net.between_flows(
                 fa.lin, fa.ev, fa.ldr, fb.lin, fb.ev, fb.ldr, flow_scale=flow_scale,
-                images=self._flow_images(fa, fb, flow_scale))
+                on_grid=True, images=self._flow_images(fa, fb, flow_scale))
             cache[key] = (f_ab.float(), f_ba.float())
         f_ab, f_ba = cache[key]
         return (f_ab, f_ba) if key[0] == a else (f_ba, f_ab)

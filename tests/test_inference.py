@@ -82,6 +82,34 @@ def test_stream_computes_each_flow_once(monkeypatch):
     assert len(pairs) == 7 and all(a != b for a, b in pairs)
 
 
+def test_stream_caches_flows_on_the_flow_grid(monkeypatch):
+    """The stream keeps each pair's flows at the flow CNN's resolution (1/16 of the memory at
+    flow scale 4) and brings them to the frame when a window uses them: the same flows as
+    computing them at full resolution."""
+    net = tiny_net()
+    lin, ldr = torch.rand(2, 1, 3, 50, 70), torch.rand(2, 1, 3, 50, 70)
+    ev = torch.tensor([[-2.0], [1.0]])
+    args = (lin[0], ev[0], ldr[0], lin[1], ev[1], ldr[1])
+    with torch.no_grad():
+        full = net.pair_flows(*args, flow_scale=2)
+        grid = net.pair_flows(*args, flow_scale=2, on_grid=True)
+    assert grid[0].shape[-2:] == (32, 48)  # 50x70 padded to 64x96 (stride 16 x 2), halved
+    for f, g in zip(full[:2], grid[:2]):
+        assert torch.equal(net.flow_to_frame(g, (50, 70), 2), f)
+    rec = Reconstructor(tiny_net(), scale=2)
+    shapes = []
+    orig = rec.net.pair_flows
+
+    def recording(*a, **kw):
+        out = orig(*a, **kw)
+        shapes.append(tuple(out[0].shape[-2:]))
+        return out
+
+    monkeypatch.setattr(rec.net, "pair_flows", recording)
+    out = rec.reconstruct(torch.rand(3, 50, 70, 3), [-2.0, 1.0, -2.0])
+    assert out.shape == (3, 3, 50, 70) and shapes and all(s == (32, 48) for s in shapes)
+
+
 def test_reconstructor_leaves_the_callers_network_alone():
     net = tiny_net()
     before = {k: (v.clone(), v.stride()) for k, v in net.state_dict().items()}

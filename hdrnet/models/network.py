@@ -173,8 +173,8 @@ class HDRNet(nn.Module):
 
     def pair_flows(self, lin_a: Tensor, ev_a: Tensor, ldr_a: Tensor, lin_b: Tensor, ev_b: Tensor,
                    ldr_b: Tensor, *, flow_scale: int | None = None, levels: bool = False,
-                   ablation: Ablation = FULL, images: tuple[Tensor, Tensor] | None = None
-                   ) -> tuple[Tensor, Tensor, list[Tensor]]:
+                   ablation: Ablation = FULL, images: tuple[Tensor, Tensor] | None = None,
+                   on_grid: bool = False) -> tuple[Tensor, Tensor, list[Tensor]]:
         """Flows a->b and b->a of a pair of frames, in one batched pass (two with the coarse
         hypothesis).
 
@@ -188,6 +188,9 @@ class HDRNet(nn.Module):
                 ``local_search=False`` keeps its flow as it is.
             images: the pair's :meth:`flow_image` at this ``flow_scale``, if already made
                 (then ``lin_*`` and ``ldr_*`` give only the frame size).
+            on_grid: return the flows on the grid they were made on, for
+                :meth:`flow_to_frame` later (a stream caches them there: 1/flow_scale² of
+                the memory); the result is then the same.
 
         Returns:
             flow_ab, flow_ba (B, 2, H, W) in pixels; the levels [(2B, 2, H, W)] coarsest first,
@@ -216,10 +219,17 @@ class HDRNet(nn.Module):
             chosen = pyramid[-1]  # straight to the frame, one interpolation
         if self.local_search and ablation.local_search:
             chosen = refine_flows(small, resize_flow(chosen, small.shape[-2:]))
-        flow = crop_to(resize_flow(chosen, padded), size)
+        flow = chosen if on_grid else self.flow_to_frame(chosen, size, flow_scale)
         full = [crop_to(resize_flow(p, padded), size) for p in pyramid] if levels else []
         b = lin_a.shape[0]
         return flow[:b], flow[b:], full
+
+    def flow_to_frame(self, flow: Tensor, size: tuple[int, int], flow_scale: int) -> Tensor:
+        """A flow on a grid of :meth:`pair_flows` (``on_grid=True``) at the frame's ``size``
+        (H, W) in its pixels: upsampled to the padded frame the flow CNN saw, then cropped."""
+        m = self.flow_net.stride * flow_scale
+        padded = (-(-size[0] // m) * m, -(-size[1] // m) * m)
+        return crop_to(resize_flow(flow, padded), size)
 
     def _flow_pyramid(self, small: Tensor, is_dark: Tensor) -> list[Tensor]:
         """The flow CNN's pyramid, coarsest first, for a pair stacked as (2B, 3, h, w) (rows a,
@@ -328,7 +338,8 @@ class HDRNet(nn.Module):
 
     def between_flows(self, lin_a: Tensor, ev_a: Tensor, ldr_a: Tensor, lin_b: Tensor,
                       ev_b: Tensor, ldr_b: Tensor, *, flow_scale: int | None = None,
-                      images: tuple[Tensor, Tensor] | None = None) -> tuple[Tensor, Tensor]:
+                      images: tuple[Tensor, Tensor] | None = None, on_grid: bool = False
+                      ) -> tuple[Tensor, Tensor]:
         """Flows a->b and b->a between the two same-exposure neighbours of a missing exposure,
         for the unseen fill: the flow CNN once, then the local search (no coarse hypothesis).
         12 photo windows at 256², 2 exposures, PSNR-T / PSNR-L slow: the CNN alone 30.97 /
@@ -338,7 +349,8 @@ class HDRNet(nn.Module):
         slow bright references at 720p."""
         once = Ablation(coarse_hypothesis=False)
         f_ab, f_ba, _ = self.pair_flows(lin_a, ev_a, ldr_a, lin_b, ev_b, ldr_b,
-                                        flow_scale=flow_scale, ablation=once, images=images)
+                                        flow_scale=flow_scale, ablation=once, images=images,
+                                        on_grid=on_grid)
         return f_ab, f_ba
 
     def group_frames(self, n: int) -> tuple[list[int], list[int]]:
