@@ -6,7 +6,9 @@
 
 For each case a fresh subprocess streams a synthetic clip through :class:`Reconstructor` (so the
 per-frame cost is the streaming one: one new pair of flows per frame) and reports the median
-seconds per frame over at least 5 frames after warm-up, the peak resident memory of that process,
+seconds per frame over at least 5 frames after warm-up, the mean over whole exposure cycles of
+them (the clip's throughput: frames of different reference exposures cost differently, e.g. a
+bright reference also computes the unseen fill's flows, so the median is one kind of frame), the peak resident memory of that process,
 the FLOPs of one frame (torch.utils.flop_counter) and the achieved GFLOP/s against a float32
 matrix-multiply peak measured in the same process. Writes a Markdown table. The clip's frames
 are made on demand (a function of the frame index), so, as for a clip streamed from disk, only
@@ -120,11 +122,13 @@ def _one(size: str, k: int, device: str, precision: str, threads: int, frames: i
             net(Frames(ldr, lin, ev), Flows(flows, flows), scales=scale)
     flops = fc.get_total_flops() if flops else float("nan")
     med = statistics.median(steady)
+    cycles = steady[: len(steady) // k * k] or steady  # each reference exposure equally often
     peak = _matmul_peak(device)
     out = {
         "size": size, "height": h, "width": w, "exposures": k, "device": device,
         "precision": precision, "threads": threads, "weights": weights, "scale": scale,
         "frames_timed": len(steady), "median_s": med, "min_s": min(steady),
+        "mean_cycle_s": statistics.fmean(cycles),
         "peak_rss_gb": rss_kb / 1024**2, "gflop_per_frame": flops / 1e9,
         "achieved_gflops": flops / 1e9 / med, "matmul_peak_gflops": peak,
         "params_m": sum(p.numel() for p in net.parameters()) / 1e6,
@@ -202,7 +206,8 @@ def main(argv: list[str] | None = None) -> int:
                 return 1
             res = json.loads(line[0][len("RESULT "):])
             results.append(res)
-            print(f"{size} {k}-exp: {res['median_s']:.3f} s/frame, "
+            print(f"{size} {k}-exp: {res['median_s']:.3f} s/frame "
+                  f"(mean over whole cycles {res['mean_cycle_s']:.3f}), "
                   f"{res['peak_rss_gb']:.2f} GB peak, {res['gflop_per_frame']:.1f} GFLOP, "
                   f"{res['achieved_gflops']:.1f} GFLOP/s of {res['matmul_peak_gflops']:.0f}; "
                   "peak RSS after each frame (GB): "
@@ -216,15 +221,17 @@ def main(argv: list[str] | None = None) -> int:
     lines = [
         f"Machine: {where}; torch {__import__('torch').__version__}.",
         "",
-        "| size | exposures | s/frame (median) | fps | min | peak RSS (GB) | peak GPU (GB) | "
+        "| size | exposures | s/frame (median) | mean over cycles | fps | min | peak RSS (GB) | "
+        "peak GPU (GB) | "
         "GFLOP/frame | achieved GFLOP/s | matmul peak GFLOP/s | flow, heads run at | tiles | "
         "weights |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in results:
         lines.append(
             f"| {r['size']} ({r['width']}x{r['height']}) | {r['exposures']} | "
-            f"{r['median_s']:.3f} | {1.0 / r['median_s']:.1f} | {r['min_s']:.3f} | "
+            f"{r['median_s']:.3f} | {r['mean_cycle_s']:.3f} | {1.0 / r['median_s']:.1f} | "
+            f"{r['min_s']:.3f} | "
             f"{r['peak_rss_gb']:.2f} | "
             + (f"{r['peak_gpu_gb']:.2f}" if "peak_gpu_gb" in r else "–") + " | "
             f"{r['gflop_per_frame']:.1f} | {r['achieved_gflops']:.1f} | "

@@ -50,7 +50,8 @@ def test_speed_benchmark_quick(tmp_path):
     table = (tmp_path / "speed.md").read_text()
     assert "| quick (128x96) | 2 |" in table and "| quick (128x96) | 3 |" in table
     rows = json.loads((tmp_path / "speed.json").read_text())
-    assert all(r["median_s"] > 0 and r["gflop_per_frame"] > 0 for r in rows)
+    assert all(r["median_s"] > 0 and r["mean_cycle_s"] > 0 and r["gflop_per_frame"] > 0
+               for r in rows)
 
 
 @pytest.mark.slow
