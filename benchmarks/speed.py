@@ -8,13 +8,14 @@ For each case a fresh subprocess streams a synthetic clip through :class:`Recons
 per-frame cost is the streaming one: one new pair of flows per frame) and reports the median
 seconds per frame over at least 5 frames after warm-up, the mean over whole exposure cycles of
 them (the clip's throughput: frames of different reference exposures cost differently, e.g. a
-bright reference also computes the unseen fill's flows, so the median is one kind of frame), the peak resident memory of that process,
-the FLOPs of one frame (torch.utils.flop_counter) and the achieved GFLOP/s against a float32
-matrix-multiply peak measured in the same process. Writes a Markdown table. The clip's frames
-are made on demand (a function of the frame index), so, as for a clip streamed from disk, only
-the frames of the current window are in memory; peak RSS is read when the stream ends, before
-the FLOP count (which runs one untiled frame). ``--tile N`` / ``--tile 0`` force tiling on or off
-(default: automatic, above 1080p); ``--no-flops`` skips the FLOP count.
+bright reference also computes the unseen fill's flows, so the median is one kind of frame), the
+peak resident memory of that process, the FLOPs of one frame (torch.utils.flop_counter) and the
+achieved GFLOP/s against a float32 matrix-multiply peak measured in the same process. Writes a
+Markdown table. The clip's frames are made on demand (a function of the frame index), so, as for
+a clip streamed from disk, only the frames of the current window are in memory; peak RSS is read
+when the stream ends, before the FLOP count (which runs one untiled frame). ``--tile N`` /
+``--tile 0`` force tiling on or off (default: automatic, above 1080p); ``--no-flops`` skips the
+FLOP count.
 
     python benchmarks/speed.py --sizes 4k --exposures 2 --frames 7 --threads 1 --no-flops
 """

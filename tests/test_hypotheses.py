@@ -5,7 +5,7 @@ from __future__ import annotations
 import torch
 from conftest import tiny_net
 
-from hdrnet.models.hypotheses import match_error, refine_flows, select_flows
+from hdrnet.models.hypotheses import densify, match_error, refine_flows, select_flows
 from hdrnet.models.inputs import Ablation, Frames
 from hdrnet.models.network import HDRNet, match_gains
 from hdrnet.models.warp import backward_warp
@@ -149,3 +149,45 @@ def test_the_local_search_can_be_switched_off() -> None:
         assert torch.equal(off, off_net.pair_flows(lin[0], ev[0], lin[0], lin[1], ev[1],
                                                    lin[1])[0])
     assert not torch.equal(on, off)
+
+
+def test_densify_averages_by_confidence_and_keeps_what_nothing_outweighs() -> None:
+    flow = torch.zeros(1, 2, 20, 20)
+    flow[:, 0, :, :10] = 3.0
+    conf = torch.zeros(1, 1, 20, 20)
+    conf[..., :, 5] = 1.0  # only one column, inside the 3-px region, is sure of itself
+    out = densify(flow, conf, radius=2)
+    assert torch.equal(out[..., :, 3:8], torch.full_like(out[..., :, 3:8], 0.0).index_fill_(
+        1, torch.tensor([0]), 3.0))  # every box holding the column takes its flow
+    assert torch.equal(out[..., :, 8:], flow[..., :, 8:])  # no confidence in the box: kept
+
+
+def test_search_with_densification_fills_a_flat_region_from_the_texture_around_it() -> None:
+    """A flat square inside a textured frame: block matching cannot tell its flow, so a wrong
+    start stays wrong there without densification; with it the square takes the confident flow
+    of the texture around it, and the textured region's (right) flow stays."""
+    g = torch.Generator().manual_seed(5)
+    coarse = torch.rand(1, 3, 12, 12, generator=g)
+    b = torch.nn.functional.interpolate(coarse, size=(48, 48), mode="bicubic",
+                                        align_corners=False).clamp(0, 1)
+    b[..., 18:30, 18:30] = 0.5  # flat in b and (moved 2 px) in a
+    a = backward_warp(b, _uniform(2.0, 1, 48))
+    imgs = torch.cat([a, b])
+    flow = torch.cat([_uniform(2.0, 1, 48), _uniform(-2.0, 1, 48)])
+    flow[:1, 0, 20:26, 20:26] = -3.0  # 5 px wrong, and no shift can tell inside the square
+    square = (slice(0, 1), 0, slice(21, 25), slice(21, 25))
+    plain = refine_flows(imgs, flow, dense=0)
+    assert float((plain[square] - 2.0).abs().mean()) > 4.0
+    dense = refine_flows(imgs, flow)
+    assert float((dense[square] - 2.0).abs().mean()) < 2.0
+    ring = (slice(0, 1), slice(None), slice(6, 12), slice(8, 40))  # textured, right already
+    torch.testing.assert_close(dense[ring], flow[ring], rtol=0.0, atol=0.05)
+
+
+def test_refine_flows_without_densification_is_the_plain_search() -> None:
+    imgs = _shifted_pair(1.7)
+    start = torch.zeros(2, 2, 48, 48)
+    plain = refine_flows(imgs, start, dense=0)
+    assert not torch.equal(plain, refine_flows(imgs, start))
+    again = refine_flows(imgs, start, rounds=0, dense=0)
+    assert torch.equal(again, start)

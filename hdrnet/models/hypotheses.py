@@ -17,6 +17,14 @@ errors, and the shifted flow replaces the old one where it matches better. The C
 coarse (its finest level is at half its input, then interpolated) and noisy where the
 exposure-matched reference is (a dark frame gained up), which a search over 9×9 boxes averages
 out. It has no weights either.
+
+Block matching alone picks every pixel's flow on its own, and where the box error cannot tell
+(flat, noisy or clipped regions, or texture along one direction only) it keeps whatever the
+CNN or the noise gave. So the search ends as DIS's patch search does, with a densification
+(:func:`densify`): each pixel's flow becomes the average of its box's flows weighted by how
+sharply each one's error rises off its minimum in the last search round (the weaker axis's
+curvature, over the error itself), and one more search round starts from there;
+DENSE_ITERATIONS times.
 """
 
 from __future__ import annotations
@@ -27,7 +35,7 @@ from torch import Tensor
 
 from hdrnet.models.warp import backward_warp
 
-__all__ = ["match_error", "select_flows", "refine_flows"]
+__all__ = ["match_error", "select_flows", "refine_flows", "densify"]
 
 #: half side of the box over which the matching error is averaged, in flow-input pixels
 SELECT_RADIUS = 4
@@ -43,6 +51,17 @@ SEARCH_ROUNDS = 2
 #: it had. 12 photo windows at 256², 2 exposures: 1e-6 / 1e-3 / 4e-3 gave PSNR-T 30.86 / 30.96 /
 #: 31.01 dB slow and 28.37 / 28.36 / 28.18 dB fast
 SEARCH_TIE_BREAK = 1e-3
+#: densification after the search: rounds of (densify, one search round), the box's half side,
+#: and the error added to a flow's own before it divides the curvature (the weight of a flow
+#: whose error is low but not sharp stays low). Photo windows, 2 exposures, PSNR-T slow / fast,
+#: 256² (12 windows) and 720p (8): without 31.09 / 28.34 and 29.48 / 27.25 dB; as shipped (2
+#: rounds, the confidence from the search round, not for the unseen fill's neighbour flow)
+#: 31.22 / 28.57 and 29.96 / 27.32. Measured earlier with the confidence from a separate warp
+#: of 5 shifts (and on the neighbour flow too): 1 round 31.24 / 28.44 and 29.88 / 27.22, 2
+#: rounds 31.19 / 28.63 and 30.03 / 27.42, 3 rounds (720p only) 30.12 / 27.53
+DENSE_ITERATIONS = 2
+DENSE_RADIUS = 4
+DENSE_EPS = 0.01
 
 
 def match_error(src: Tensor, dst: Tensor, flow: Tensor, radius: int = SELECT_RADIUS) -> Tensor:
@@ -116,11 +135,12 @@ def _search_error(src: Tensor, dst: Tensor, flow: Tensor, radius: int) -> Tensor
 
 
 def _search_step(src: Tensor, dst: Tensor, flow: Tensor, search: int, radius: int
-                 ) -> tuple[Tensor, Tensor]:
+                 ) -> tuple[Tensor, Tensor, Tensor]:
     """The shift (B, 2, H, W) of ``flow`` among the integers within ±search px (per axis)
     that :func:`match_error` scores best, with a sub-pixel offset (±0.5 px per axis) from a
     parabola through the errors of its neighbours on each axis. Also returns the error of
-    ``flow`` itself (B, 1, H, W).
+    ``flow`` itself (B, 1, H, W) and the best shift's confidence for :func:`densify`
+    (B, 1, H, W): the parabolas' curvature on the weaker axis over the error plus DENSE_EPS.
 
     The shifts move ``dst`` warped once by ``flow`` rather than re-warping it: exact for a
     flow that is constant over the box, which a smooth flow nearly is over a few pixels."""
@@ -151,26 +171,55 @@ def _search_step(src: Tensor, dst: Tensor, flow: Tensor, search: int, radius: in
         return err.gather(1, y.clamp(0, side - 1) * side + x.clamp(0, side - 1))
 
     e0 = low.unsqueeze(1)
-    parts = []
+    parts, curves = [], []
     for i, lo, hi in ((ix, at(iy, ix - 1), at(iy, ix + 1)), (iy, at(iy - 1, ix), at(iy + 1, ix))):
         curve = lo + hi - 2.0 * e0  # > 0 at an interior minimum
         offset = (0.5 * (lo - hi) / curve.clamp_min(1e-9)).clamp(-0.5, 0.5)
         inside = (i > 0) & (i < side - 1) & (curve > 1e-9)
         parts.append((i - search).to(flow.dtype) + torch.where(inside, offset, 0.0))
-    return torch.cat(parts, 1), planes[len(planes) // 2].unsqueeze(1)
+        curves.append(curve)
+    # the error's own tie-break term is in e0 and the curves alike (+2e-3 per axis): removed
+    sharp = (torch.minimum(*curves) - 2.0 * SEARCH_TIE_BREAK).clamp_min_(0.0)
+    return torch.cat(parts, 1), planes[len(planes) // 2].unsqueeze(1), sharp / (e0 + DENSE_EPS)
+
+
+def densify(flow: Tensor, confidence: Tensor, radius: int = DENSE_RADIUS) -> Tensor:
+    """Each pixel's flow replaced by the average over its (2r+1)² box of the flows there,
+    weighted by their ``confidence`` (from the search: how sharply the box error rises off its
+    minimum on the weaker axis, over the error itself). A flow that sits in a sharp, low
+    minimum outweighs one in a flat valley, so flat, clipped or noisy regions take the flow of
+    the textured regions around them. Where nothing in the box is confident the flow stays.
+
+    Args:
+        flow: (B, 2, h, w); confidence: (B, 1, h, w), >= 0.
+    """
+    total = _box_many(confidence, radius)
+    mean = _box_many(confidence * flow, radius) / total.clamp_min(1e-12)
+    return torch.where(total > 1e-9, mean, flow)
+
+
+def _search_round(src: Tensor, other: Tensor, flow: Tensor, search: int, radius: int
+                  ) -> tuple[Tensor, Tensor]:
+    """One round of the local search: the best shift of ``flow`` where it matches better,
+    and the best shift's confidence (:func:`_search_step`)."""
+    shift, err, confidence = _search_step(src, other, flow, search, radius)
+    moved = flow + shift
+    return torch.where(_search_error(src, other, moved, radius) < err, moved, flow), confidence
 
 
 def refine_flows(imgs: Tensor, flow: Tensor, search: int = SEARCH_RADIUS,
-                 rounds: int = SEARCH_ROUNDS, radius: int = SELECT_RADIUS) -> Tensor:
+                 rounds: int = SEARCH_ROUNDS, radius: int = SELECT_RADIUS,
+                 dense: int = DENSE_ITERATIONS) -> Tensor:
     """The local search: rounds of block matching around ``flow``, each keeping the shifted
-    flow only where it matches better (as :func:`select_flows`: ties keep the old). The shifts
-    are constants of the graph: training gradients pass through to ``flow`` unchanged.
+    flow only where it matches better (as :func:`select_flows`: ties keep the old), then
+    ``dense`` rounds of :func:`densify` followed by one more search round. The shifts are
+    constants of the graph: training gradients pass through to ``flow`` unchanged.
 
     Args:
         imgs: (2B, 3, h, w) the pair's flow inputs, as for :func:`select_flows`.
         flow: (2B, 2, h, w) on the same grid (a->b rows, then b->a).
-        search, rounds, radius: :data:`SEARCH_RADIUS`, :data:`SEARCH_ROUNDS`,
-            :data:`SELECT_RADIUS`.
+        search, rounds, radius, dense: :data:`SEARCH_RADIUS`, :data:`SEARCH_ROUNDS`,
+            :data:`SELECT_RADIUS`, :data:`DENSE_ITERATIONS`.
 
     Returns:
         (2B, 2, h, w) the refined flows.
@@ -180,9 +229,11 @@ def refine_flows(imgs: Tensor, flow: Tensor, search: int = SEARCH_RADIUS,
         b = imgs.shape[0] // 2
         src = imgs.detach()
         other = torch.cat([src[b:], src[:b]], 0)
-        found = start
+        found, confidence = start, None
         for _ in range(rounds):
-            shift, err = _search_step(src, other, found, search, radius)
-            moved = found + shift
-            found = torch.where(_search_error(src, other, moved, radius) < err, moved, found)
+            found, confidence = _search_round(src, other, found, search, radius)
+        for _ in range(dense):
+            if confidence is not None:  # (none before the first search round)
+                found = densify(found, confidence)
+            found, confidence = _search_round(src, other, found, search, radius)
     return flow + (found - start)

@@ -131,6 +131,8 @@ class Ablation:
             (:mod:`hdrnet.models.hypotheses`).
         local_search: the flow refined by block matching around it
             (:func:`hdrnet.models.hypotheses.refine_flows`).
+        densify: the local search ends with rounds of confidence-weighted densification
+            (:func:`hdrnet.models.hypotheses.densify`), each followed by a search round.
     """
 
     unseen_fill: bool = True
@@ -139,3 +141,4 @@ class Ablation:
     learned_merge: bool = True
     coarse_hypothesis: bool = True
     local_search: bool = True
+    densify: bool = True

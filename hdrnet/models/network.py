@@ -25,7 +25,7 @@ from hdrnet.models.layers import crop_to, downsample, pad_to_multiple
 from hdrnet.models.occlusion import fill_occlusions, warp_with_mask
 from hdrnet.models.unseen import fill_unseen, unseen_fields
 from hdrnet.models.warp import resize_flow
-from hdrnet.photometry import CANONICAL, clip_consistency, hat_weight
+from hdrnet.photometry import CANONICAL, clip_consistency, hat_weight, match_gains
 
 __all__ = ["HDRNet", "CANONICAL", "group_offsets", "Frames", "Flows", "Scales", "Ablation"]
 
@@ -63,8 +63,8 @@ class HDRNet(nn.Module):
             large motion) and keep, per pixel, the flow whose warp matches better
             (:mod:`hdrnet.models.hypotheses`); no parameters, so any weights run with or
             without it.
-        local_search: refine the flow by two rounds of block matching within ±2 px on the
-            CNN's input grid (:func:`hdrnet.models.hypotheses.refine_flows`); no parameters.
+        local_search: refine the flow by block matching within ±2 px on the CNN's input grid,
+            then densify it (:func:`hdrnet.models.hypotheses.refine_flows`); no parameters.
 
     These three are the network's configuration (saved with its weights); a call switches
     parts off for itself with ``forward(..., ablation=Ablation(...))``, including the learned
@@ -188,9 +188,8 @@ class HDRNet(nn.Module):
                 ``local_search=False`` keeps its flow as it is.
             images: the pair's :meth:`flow_image` at this ``flow_scale``, if already made
                 (then ``lin_*`` and ``ldr_*`` give only the frame size).
-            on_grid: return the flows on the grid they were made on, for
-                :meth:`flow_to_frame` later (a stream caches them there: 1/flow_scale² of
-                the memory); the result is then the same.
+            on_grid: the flows on the grid they were made on, for :meth:`flow_to_frame`
+                later (a stream caches them there: 1/flow_scale² of the memory).
 
         Returns:
             flow_ab, flow_ba (B, 2, H, W) in pixels; the levels [(2B, 2, H, W)] coarsest first,
@@ -218,15 +217,15 @@ class HDRNet(nn.Module):
         else:
             chosen = pyramid[-1]  # straight to the frame, one interpolation
         if self.local_search and ablation.local_search:
-            chosen = refine_flows(small, resize_flow(chosen, small.shape[-2:]))
+            chosen = refine_flows(small, resize_flow(chosen, small.shape[-2:]),
+                                  **({} if ablation.densify else {"dense": 0}))
         flow = chosen if on_grid else self.flow_to_frame(chosen, size, flow_scale)
         full = [crop_to(resize_flow(p, padded), size) for p in pyramid] if levels else []
         b = lin_a.shape[0]
         return flow[:b], flow[b:], full
 
     def flow_to_frame(self, flow: Tensor, size: tuple[int, int], flow_scale: int) -> Tensor:
-        """A flow on a grid of :meth:`pair_flows` (``on_grid=True``) at the frame's ``size``
-        (H, W) in its pixels: upsampled to the padded frame the flow CNN saw, then cropped."""
+        """A flow from ``pair_flows(on_grid=True)`` upsampled to the frame's ``size`` (H, W)."""
         m = self.flow_net.stride * flow_scale
         padded = (-(-size[0] // m) * m, -(-size[1] // m) * m)
         return crop_to(resize_flow(flow, padded), size)
@@ -341,13 +340,9 @@ class HDRNet(nn.Module):
                       images: tuple[Tensor, Tensor] | None = None, on_grid: bool = False
                       ) -> tuple[Tensor, Tensor]:
         """Flows a->b and b->a between the two same-exposure neighbours of a missing exposure,
-        for the unseen fill: the flow CNN once, then the local search (no coarse hypothesis).
-        12 photo windows at 256², 2 exposures, PSNR-T / PSNR-L slow: the CNN alone 30.97 /
-        35.39 dB, with the search 31.00 / 36.15, with the coarse hypothesis too 30.98 / 36.06
-        (fast motion lost 0.14-0.16 dB PSNR-T with either, until the fill's match gate,
-        :func:`hdrnet.models.unseen.match_gate`); at twice the flow scale it cost 0.3 dB on
-        slow bright references at 720p."""
-        once = Ablation(coarse_hypothesis=False)
+        for the unseen fill: the flow CNN once, then the local search without densification
+        (what each choice measured: README, "Quality benchmark")."""
+        once = Ablation(coarse_hypothesis=False, densify=False)
         f_ab, f_ba, _ = self.pair_flows(lin_a, ev_a, ldr_a, lin_b, ev_b, ldr_b,
                                         flow_scale=flow_scale, ablation=once, images=images,
                                         on_grid=on_grid)
@@ -496,12 +491,6 @@ class HDRNet(nn.Module):
         ]
         return self.merge(lins, prior, feats, learned=learned, scale=scale,
                           gains=torch.exp2(-evs))
-
-
-def match_gains(ev_a: Tensor, ev_b: Tensor) -> tuple[Tensor, Tensor]:
-    """Exposure matching of a pair, (B,) each: the darker frame's gain up to the brighter
-    one's EV, and 1 for the brighter."""
-    return torch.exp2((ev_b - ev_a).clamp_min(0.0)), torch.exp2((ev_a - ev_b).clamp_min(0.0))
 
 
 def _per_frame(f: Tensor, m: int, b: int) -> Tensor:

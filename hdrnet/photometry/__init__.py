@@ -32,6 +32,7 @@ from hdrnet.photometry.exposure import (
     exposure_time_from_ev,
     ldr_to_hdr,
     linearize,
+    match_gains,
     quantize,
 )
 from hdrnet.photometry.merge import (
@@ -76,6 +77,7 @@ __all__ = [
     "load_response_table",
     "NoiseModel",
     "ev_tensor",
+    "match_gains",
     "ev_from_exposure_time",
     "exposure_time_from_ev",
     "expose",

@@ -110,3 +110,9 @@ def linearize(ldr: Tensor, response: Response | str = "srgb") -> Tensor:
 def ldr_to_hdr(ldr: Tensor, ev: float | Tensor, response: Response | str = "srgb") -> Tensor:
     """HDR estimate in EV-0 units of one LDR frame: f^-1(y) / 2**ev."""
     return linearize(ldr, response) * torch.exp2(-ev_tensor(ev, ldr))
+
+
+def match_gains(ev_a: Tensor, ev_b: Tensor) -> tuple[Tensor, Tensor]:
+    """Exposure matching of a pair, (B,) each: the darker frame's gain up to the brighter
+    one's EV, and 1 for the brighter."""
+    return torch.exp2((ev_b - ev_a).clamp_min(0.0)), torch.exp2((ev_a - ev_b).clamp_min(0.0))
