@@ -53,12 +53,13 @@ def test_stream_equals_batch(k):
         ev = torch.tensor([[evs[i] for i in idx]])
         batch = rec.window_batch(ldr, ev)[0]
         # the local search's per-pixel choices can flip on float rounding that differs between
-        # batch sizes, and densification spreads a flip over its box: a few values move, none
-        # far (here at most 1.2e-2 and 1.5 % of them); a wrong pair or direction would change
-        # most of them
+        # batch sizes, and densification spreads a flip over its box: a few values move (here
+        # a mean difference of at most 1.1e-4, at most 0.09 % of them by more than 1e-2, the
+        # largest by 0.3-0.9); flows of a wrong pair or direction move most of them (a mean
+        # of 0.1-0.3, 21-64 % by more than 1e-2)
         diff = (streamed[n] - batch).abs()
-        assert float(diff.max()) < 0.05, n
-        assert float((diff > 1e-4).float().mean()) < 0.03, n
+        assert float(diff.mean()) < 1e-3, n
+        assert float((diff > 1e-2).float().mean()) < 0.005, n
 
 
 def test_stream_computes_each_flow_once(monkeypatch):

@@ -54,12 +54,12 @@ SEARCH_TIE_BREAK = 1e-3
 #: densification after the search: rounds of (densify, one search round), the box's half side,
 #: and the error added to a flow's own before it divides the curvature (the weight of a flow
 #: whose error is low but not sharp stays low). Photo windows, 2 exposures, PSNR-T slow / fast,
-#: 256² (12 windows) and 720p (8): without 31.09 / 28.34 and 29.48 / 27.25 dB; as shipped (2
-#: rounds, the confidence from the search round, not for the unseen fill's neighbour flow)
-#: 31.22 / 28.57 and 29.96 / 27.32. Measured earlier with the confidence from a separate warp
-#: of 5 shifts (and on the neighbour flow too): 1 round 31.24 / 28.44 and 29.88 / 27.22, 2
-#: rounds 31.19 / 28.63 and 30.03 / 27.42, 3 rounds (720p only) 30.12 / 27.53
-DENSE_ITERATIONS = 2
+#: 256² (12 windows), 720p (8) and 1080p (6): without 31.09 / 28.34, 29.48 / 27.25 and 29.76 /
+#: 27.24 dB; 2 rounds 31.22 / 28.57, 29.96 / 27.32 and 30.58 / 27.89; 3 rounds 31.22 / 28.71,
+#: 30.04 / 27.42 and 30.75 / 28.15; 4 rounds 31.20 / 28.79 (256²) and 30.86 / 28.28 (1080p).
+#: Radius 8 (2 rounds): 31.13 / 28.44 (256²), 30.85 / 28.06 (1080p). Each round costs about
+#: 4 % of a 1080p frame. Not run on the unseen fill's neighbour flow (no gain there).
+DENSE_ITERATIONS = 3
 DENSE_RADIUS = 4
 DENSE_EPS = 0.01
 
