@@ -100,6 +100,7 @@ ABLATIONS = {"no_unseen_fill": Ablation(unseen_fill=False),
              "no_coarse_hypothesis": Ablation(coarse_hypothesis=False),
              "no_local_search": Ablation(local_search=False),
              "no_densify": Ablation(densify=False),
+             "no_coarse_search": Ablation(coarse_search=False),
              "no_occlusion_fixing": Ablation(occlusion_fixing=False),
              "no_refinement": Ablation(refinement=False)}
 
@@ -195,6 +196,7 @@ def evaluate(args: argparse.Namespace) -> list[dict]:
             methods.insert(1, "no_coarse_hypothesis")
         if net.local_search:
             methods.insert(1, "no_densify")
+            methods.insert(1, "no_coarse_search")
             methods.insert(1, "no_local_search")
         if cnn_only is not None and k == cnn_only.num_exposures:
             methods.insert(1, "cnn_only")
@@ -260,6 +262,7 @@ LABELS = {
     "no_coarse_hypothesis": "hdrnet without the coarse flow hypothesis",
     "no_local_search": "hdrnet without the local flow search",
     "no_densify": "hdrnet, local search without densification",
+    "no_coarse_search": "hdrnet, local search on the flow grid only (no coarse level)",
     "cnn_only": "hdrnet, CNN-only flow input (no exposure matching)",
     "no_occlusion_fixing": "hdrnet without occlusion fixing",
     "no_refinement": "hdrnet without refinement (its prior: visibility-weighted warps)",

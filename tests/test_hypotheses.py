@@ -191,3 +191,17 @@ def test_refine_flows_without_densification_is_the_plain_search() -> None:
     assert not torch.equal(plain, refine_flows(imgs, start))
     again = refine_flows(imgs, start, rounds=0, dense=0)
     assert torch.equal(again, start)
+
+
+def test_the_coarse_search_level_reaches_further() -> None:
+    """From a zero start, an 8-px shift is beyond what the search finds on the grid itself (its
+    first rounds see no better shift nearby) and found when it runs on the halved grid first,
+    where it is 4 px."""
+    imgs = _shifted_pair(8.0, size=96)
+    true = torch.cat([_uniform(8.0, 1, 96), _uniform(-8.0, 1, 96)])
+    start = torch.zeros(2, 2, 96, 96)
+    inner = (..., slice(24, -24), slice(24, -24))
+    flat = refine_flows(imgs, start, levels=0)
+    pyramid = refine_flows(imgs, start, levels=1)
+    assert float((flat - true)[inner].norm(dim=1).mean()) > 4.0
+    assert float((pyramid - true)[inner].norm(dim=1).mean()) < 0.2

@@ -33,7 +33,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
-from hdrnet.models.warp import backward_warp
+from hdrnet.models.warp import backward_warp, resize_flow
 
 __all__ = ["match_error", "select_flows", "refine_flows", "densify"]
 
@@ -60,6 +60,14 @@ SEARCH_TIE_BREAK = 1e-3
 #: Radius 8 (2 rounds): 31.13 / 28.44 (256²), 30.85 / 28.06 (1080p). Each round costs about
 #: 4 % of a 1080p frame. Not run on the unseen fill's neighbour flow (no gain there).
 DENSE_ITERATIONS = 3
+#: the whole search (rounds and densification) runs first on the grid halved this many times,
+#: its result upsampled to start the finer level: a round's ±2 px reach ±4 px of the grid. 2
+#: exposures, photo windows, PSNR-T slow / fast, 256² (12), 720p (8), 1080p (6): no halving
+#: 31.22 / 28.71, 30.04 / 27.42 and 30.75 / 28.15 dB; one 31.21 / 29.34, 30.29 / 28.17 and
+#: 31.04 / 28.98
+SEARCH_LEVELS = 1
+#: no level below this many px on its shorter side
+SEARCH_MIN_SIDE = 32
 DENSE_RADIUS = 4
 DENSE_EPS = 0.01
 
@@ -209,31 +217,46 @@ def _search_round(src: Tensor, other: Tensor, flow: Tensor, search: int, radius:
 
 def refine_flows(imgs: Tensor, flow: Tensor, search: int = SEARCH_RADIUS,
                  rounds: int = SEARCH_ROUNDS, radius: int = SELECT_RADIUS,
-                 dense: int = DENSE_ITERATIONS) -> Tensor:
+                 dense: int = DENSE_ITERATIONS, levels: int = SEARCH_LEVELS) -> Tensor:
     """The local search: rounds of block matching around ``flow``, each keeping the shifted
     flow only where it matches better (as :func:`select_flows`: ties keep the old), then
-    ``dense`` rounds of :func:`densify` followed by one more search round. The shifts are
-    constants of the graph: training gradients pass through to ``flow`` unchanged.
+    ``dense`` rounds of :func:`densify` followed by one more search round; coarse to fine over
+    ``levels`` halvings of the grid first (each level's result, upsampled, starts the next), so
+    that its rounds reach twice as far per level. The shifts are constants of the graph:
+    training gradients pass through to ``flow`` unchanged.
 
     Args:
         imgs: (2B, 3, h, w) the pair's flow inputs, as for :func:`select_flows`.
         flow: (2B, 2, h, w) on the same grid (a->b rows, then b->a).
-        search, rounds, radius, dense: :data:`SEARCH_RADIUS`, :data:`SEARCH_ROUNDS`,
-            :data:`SELECT_RADIUS`, :data:`DENSE_ITERATIONS`.
+        search, rounds, radius, dense, levels: :data:`SEARCH_RADIUS`, :data:`SEARCH_ROUNDS`,
+            :data:`SELECT_RADIUS`, :data:`DENSE_ITERATIONS`, :data:`SEARCH_LEVELS`.
 
     Returns:
         (2B, 2, h, w) the refined flows.
     """
     start = flow.detach()
     with torch.no_grad():  # the search picks shifts; gradients reach the flow it started from
-        b = imgs.shape[0] // 2
-        src = imgs.detach()
-        other = torch.cat([src[b:], src[:b]], 0)
-        found, confidence = start, None
-        for _ in range(rounds):
-            found, confidence = _search_round(src, other, found, search, radius)
-        for _ in range(dense):
-            if confidence is not None:  # (none before the first search round)
-                found = densify(found, confidence)
-            found, confidence = _search_round(src, other, found, search, radius)
+        found = _refine_level(imgs.detach(), start, search, rounds, radius, dense, levels)
     return flow + (found - start)
+
+
+def _refine_level(src: Tensor, flow: Tensor, search: int, rounds: int, radius: int, dense: int,
+                  levels: int) -> Tensor:
+    """:func:`refine_flows` on one grid, after its coarser levels (while the grid halves
+    evenly and stays at least SEARCH_MIN_SIDE px)."""
+    h, w = src.shape[-2:]
+    if levels > 0 and h % 2 == 0 and w % 2 == 0 and min(h, w) >= 2 * SEARCH_MIN_SIDE:
+        half = F.avg_pool2d(src, 2)
+        coarse = _refine_level(half, resize_flow(flow, half.shape[-2:]), search, rounds, radius,
+                               dense, levels - 1)
+        flow = resize_flow(coarse, (h, w))
+    b = src.shape[0] // 2
+    other = torch.cat([src[b:], src[:b]], 0)
+    found, confidence = flow, None
+    for _ in range(rounds):
+        found, confidence = _search_round(src, other, found, search, radius)
+    for _ in range(dense):
+        if confidence is not None:  # (none before the first search round)
+            found = densify(found, confidence)
+        found, confidence = _search_round(src, other, found, search, radius)
+    return found

@@ -66,10 +66,9 @@ class HDRNet(nn.Module):
         local_search: refine the flow by block matching within ±2 px on the CNN's input grid,
             then densify it (:func:`hdrnet.models.hypotheses.refine_flows`); no parameters.
 
-    These three are the network's configuration (saved with its weights); a call switches
-    parts off for itself with ``forward(..., ablation=Ablation(...))``, including the learned
-    merge, and runs at coarser resolution with ``scales=Scales(...)``. No call changes the
-    network.
+    These are the network's configuration (saved with its weights); a call switches parts off
+    for itself with ``forward(..., ablation=Ablation(...))``, the learned merge included, and
+    runs at coarser resolution with ``scales=Scales(...)``. No call changes the network.
 
     Shape:
         forward(Frames(ldr (B, N, 3, H, W) codes, lin (B, N, 3, H, W) linear, ev (B, N)))
@@ -217,8 +216,9 @@ class HDRNet(nn.Module):
         else:
             chosen = pyramid[-1]  # straight to the frame, one interpolation
         if self.local_search and ablation.local_search:
-            chosen = refine_flows(small, resize_flow(chosen, small.shape[-2:]),
-                                  **({} if ablation.densify else {"dense": 0}))
+            off = {**({} if ablation.densify else {"dense": 0}),
+                   **({} if ablation.coarse_search else {"levels": 0})}
+            chosen = refine_flows(small, resize_flow(chosen, small.shape[-2:]), **off)
         flow = chosen if on_grid else self.flow_to_frame(chosen, size, flow_scale)
         full = [crop_to(resize_flow(p, padded), size) for p in pyramid] if levels else []
         b = lin_a.shape[0]
