@@ -63,7 +63,7 @@ DENSE_ITERATIONS = 3
 #: the whole search (rounds and densification) runs first on the grid halved this many times,
 #: its result upsampled to start the finer level: a round's ±2 px reach ±4 px of the grid. 2
 #: exposures, photo windows, PSNR-T slow / fast, 256² (12), 720p (8), 1080p (6): no halving
-#: 31.22 / 28.71, 30.04 / 27.42 and 30.75 / 28.15 dB; one 31.21 / 29.34, 30.29 / 28.17 and
+#: 31.22 / 28.71, 30.04 / 27.42 and 30.75 / 28.15 dB; one 31.21 / 29.33, 30.28 / 28.17 and
 #: 31.04 / 28.98
 SEARCH_LEVELS = 1
 #: no level below this many px on its shorter side

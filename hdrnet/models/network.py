@@ -63,8 +63,8 @@ class HDRNet(nn.Module):
             large motion) and keep, per pixel, the flow whose warp matches better
             (:mod:`hdrnet.models.hypotheses`); no parameters, so any weights run with or
             without it.
-        local_search: refine the flow by block matching within ±2 px on the CNN's input grid,
-            then densify it (:func:`hdrnet.models.hypotheses.refine_flows`); no parameters.
+        local_search: refine the flow by block matching within ±2 px, coarse to fine, and
+            densify it (:func:`hdrnet.models.hypotheses.refine_flows`); no parameters.
 
     These are the network's configuration (saved with its weights); a call switches parts off
     for itself with ``forward(..., ablation=Ablation(...))``, the learned merge included, and
