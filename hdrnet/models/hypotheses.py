@@ -24,7 +24,9 @@ CNN or the noise gave. So the search ends as DIS's patch search does, with a den
 (:func:`densify`): each pixel's flow becomes the average of its box's flows weighted by how
 sharply each one's error rises off its minimum in the last search round (the weaker axis's
 curvature, over the error itself), and one more search round starts from there;
-DENSE_ITERATIONS times.
+DENSE_ITERATIONS times. All of it runs coarse to fine: first on the grid halved
+(SEARCH_LEVELS), whose result starts the search on the grid itself, so fast motion comes
+within the rounds' reach.
 """
 
 from __future__ import annotations
