@@ -5,7 +5,14 @@ from __future__ import annotations
 import torch
 from conftest import tiny_net
 
-from hdrnet.models.hypotheses import densify, match_error, refine_flows, select_flows
+from hdrnet.models.hypotheses import (
+    _box,
+    _box_many,
+    densify,
+    match_error,
+    refine_flows,
+    select_flows,
+)
 from hdrnet.models.inputs import Ablation, Frames
 from hdrnet.models.network import HDRNet, match_gains
 from hdrnet.models.warp import backward_warp
@@ -205,3 +212,14 @@ def test_the_coarse_search_level_reaches_further() -> None:
     pyramid = refine_flows(imgs, start, levels=1)
     assert float((flat - true)[inner].norm(dim=1).mean()) > 4.0
     assert float((pyramid - true)[inner].norm(dim=1).mean()) < 0.2
+
+
+def test_the_search_box_filter_equals_the_padded_box() -> None:
+    """The running-sum box filter (edge windows from the edge sample, no padded copy) against
+    the replicate-padded average pooling, on grids from too small for the edge formulas up."""
+    g = torch.Generator().manual_seed(0)
+    for shape, radius in [((2, 25, 30, 41), 4), ((1, 1, 10, 10), 4), ((1, 3, 9, 20), 4),
+                          ((2, 2, 17, 13), 2), ((1, 1, 6, 6), 1)]:
+        x = torch.rand(*shape, generator=g)
+        assert torch.allclose(_box_many(x, radius), _box(x, radius), atol=1e-6)
+        assert torch.allclose(_box_many(x, radius, 0.5), 0.5 * _box(x, radius), atol=1e-6)

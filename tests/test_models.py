@@ -9,6 +9,7 @@ from conftest import TINY, tiny_net
 from hdrnet.losses import HDRLoss
 from hdrnet.models import HDRNet, backward_warp, correlation, occlusion_mask, resize_flow
 from hdrnet.models.inputs import Ablation, Flows, Frames, Scales
+from hdrnet.models.layers import upsample_to
 from hdrnet.models.occlusion import fb_inconsistency, fill_occlusions, out_of_frame
 
 
@@ -109,6 +110,20 @@ def test_occlusion_mask_finds_disocclusion():
     flow[:, 0, :, 6:] = 3.0
     oof = out_of_frame(flow)[0, 0]
     assert (oof[:, 6:] > 0.9).all() and (oof[:, :5] < 0.1).all()
+
+
+@pytest.mark.parametrize("shape,size", [((1, 2, 7, 9), (28, 36)), ((2, 3, 5, 4), (10, 12)),
+                                        ((1, 1, 4, 6), (12, 6))])
+def test_upsampling_by_whole_factors_equals_interpolate(shape, size):
+    x = torch.randn(*shape, generator=torch.Generator().manual_seed(0))
+    ref = F.interpolate(x, size=size, mode="bilinear", align_corners=False)
+    with torch.no_grad():  # the phase path (no autograd)
+        fast = upsample_to(x, size)
+    assert fast.shape == ref.shape and fast.is_contiguous()
+    assert torch.allclose(fast, ref, atol=1e-6)
+    x.requires_grad_(True)  # under autograd: interpolate, whose gradient flows
+    upsample_to(x, size).sum().backward()
+    assert x.grad is not None and torch.isfinite(x.grad).all()
 
 
 def test_fill_occlusions_takes_the_visible_neighbour():

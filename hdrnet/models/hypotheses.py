@@ -121,22 +121,41 @@ def select_flows(imgs: Tensor, flows: list[Tensor], radius: int = SELECT_RADIUS)
     return chosen
 
 
-def _box_many(err: Tensor, radius: int) -> Tensor:
-    """:func:`_box` of (B, C, H, W) as differences of running sums, one axis at a time (for
-    nine error maps at 1080p's flow grid 12 ms, against 30 ms as depthwise convolutions and
-    57 ms as average pooling; within 2.5e-6 of them: float32 sums along one row or column)."""
+def _box_many(err: Tensor, radius: int, scale: float = 1.0) -> Tensor:
+    """:func:`_box` of (B, C, H, W) (times ``scale``) as differences of running sums, one axis
+    at a time (:func:`_box_sums`), within 2.5e-6 of it (float32 sums along one row or column).
+    For 25 error maps on 1080p's flow grid (2 x 25 x 272 x 480), two threads, glibc tuned as
+    the stream tunes it: 21 ms, against 28 ms from replicate-padded copies and 33 ms as
+    depthwise convolutions."""
     side = 2 * radius + 1
-    h, w = err.shape[-2:]
-    # replicate-padded by radius, plus one leading zero so that sum[j + side] - sum[j] is the
-    # window of `side` values starting at j
-    rows = F.pad(err, (radius + 1, radius, 0, 0), mode="replicate")
-    rows[..., 0] = 0.0
-    rows = rows.cumsum(-1)
-    rows = rows[..., side:] - rows[..., :w]
-    cols = F.pad(rows, (0, 0, radius + 1, radius), mode="replicate")
-    cols[..., 0, :] = 0.0
-    cols = cols.cumsum(-2)
-    return (cols[..., side:, :] - cols[..., :h, :]).mul_(1.0 / (side * side))
+    if min(err.shape[-2:]) < side + 1:  # too small for the edge formulas: pad instead
+        return _box(err, radius).mul_(scale)
+    return _box_sums(_box_sums(err, radius, -1), radius, -2).mul_(scale / (side * side))
+
+
+def _box_sums(x: Tensor, radius: int, dim: int) -> Tensor:
+    """Sums over windows of 2r+1 samples along ``dim`` (-1 or -2), edges replicated, from one
+    running sum c: c[j + r] - c[j - r - 1] inside; at the edges the window's part beyond the
+    edge is that many copies of the edge sample. No padded copy is made."""
+    n = x.shape[dim]
+    r = radius
+    run = x.cumsum(dim)
+    out = torch.empty_like(x)
+    torch.sub(run.narrow(dim, 2 * r + 1, n - 2 * r - 1), run.narrow(dim, 0, n - 2 * r - 1),
+              out=out.narrow(dim, r + 1, n - 2 * r - 1))
+    shape = [1] * x.ndim
+    shape[dim] = r + 1
+    # j = 0..r: c[j + r] plus (r - j) copies of x[0]
+    left = torch.arange(r, -1, -1, dtype=x.dtype, device=x.device).view(shape)
+    torch.addcmul(run.narrow(dim, r, r + 1), x.narrow(dim, 0, 1), left,
+                  out=out.narrow(dim, 0, r + 1))
+    # j = n-r..n-1: c[n-1] - c[j - r - 1] plus (j + r - n + 1) copies of x[n-1]
+    shape[dim] = r
+    right = torch.arange(1, r + 1, dtype=x.dtype, device=x.device).view(shape)
+    tail = torch.addcmul(run.narrow(dim, n - 1, 1) - run.narrow(dim, n - 2 * r - 1, r),
+                         x.narrow(dim, n - 1, 1), right)
+    out.narrow(dim, n - r, r).copy_(tail)
+    return out
 
 
 def _search_error(src: Tensor, dst: Tensor, flow: Tensor, radius: int) -> Tensor:
@@ -166,7 +185,7 @@ def _search_step(src: Tensor, dst: Tensor, flow: Tensor, search: int, radius: in
         torch.sub(src, warped[..., search + dy: search + dy + h, search + dx: search + dx + w],
                   out=scratch)
         torch.sum(scratch.abs_(), 1, out=diffs[:, j])
-    err = _box_many(diffs, radius).mul_(1.0 / c)  # [B, side², H, W], channel means
+    err = _box_many(diffs, radius, 1.0 / c)  # [B, side², H, W], channel means
     err += err.new_tensor([SEARCH_TIE_BREAK * (dx * dx + dy * dy)
                            for dx, dy in shifts]).view(1, -1, 1, 1)
     planes = err.unbind(1)  # argmin over channels as a running minimum (here 7x faster)

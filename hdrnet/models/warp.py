@@ -14,6 +14,8 @@ from kornia.geometry import create_meshgrid
 from kornia.geometry.transform import remap
 from torch import Tensor
 
+from hdrnet.models.layers import upsample_to
+
 __all__ = ["backward_warp", "resize_flow", "sample_coords"]
 
 
@@ -85,5 +87,5 @@ def resize_flow(flow: Tensor, size: tuple[int, int]) -> Tensor:
     scale = torch.tensor([size[1] / w, size[0] / h], dtype=flow.dtype,
                          device=flow.device).view(1, 2, 1, 1)
     if size[0] * size[1] > h * w:  # interpolation is linear: scale on the smaller grid
-        return F.interpolate(flow * scale, size=size, mode="bilinear", align_corners=False)
+        return upsample_to(flow * scale, size)
     return F.interpolate(flow, size=size, mode="bilinear", align_corners=False) * scale
