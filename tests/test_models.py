@@ -10,7 +10,7 @@ from hdrnet.losses import HDRLoss
 from hdrnet.models import HDRNet, backward_warp, correlation, occlusion_mask, resize_flow
 from hdrnet.models.inputs import Ablation, Flows, Frames, Scales
 from hdrnet.models.layers import upsample_to
-from hdrnet.models.occlusion import fb_inconsistency, fill_occlusions, out_of_frame
+from hdrnet.models.occlusion import fb_inconsistency, fill_occlusions, out_of_frame, warp_with_mask
 
 
 def _window(k: int, b: int = 2, h: int = 45, w: int = 70, seed: int = 0):
@@ -124,6 +124,28 @@ def test_upsampling_by_whole_factors_equals_interpolate(shape, size):
     x.requires_grad_(True)  # under autograd: interpolate, whose gradient flows
     upsample_to(x, size).sum().backward()
     assert x.grad is not None and torch.isfinite(x.grad).all()
+
+
+def test_occlusion_mask_on_the_flow_grid_matches_the_full_resolution_one():
+    """Flows upsampled from a 1/4 grid (as the flow CNN's are at 1080p): the tests' logits made
+    on that grid and upsampled find the same disocclusion and out-of-frame regions, as sharply,
+    as the tests at full resolution (edges within a pixel), and the warped image is the same."""
+    s = 4
+    fa, fb = _moving_square(2)  # on the grid: a 2-px shift is 8 px at full resolution
+    fa[:, 0, :, 34:] = 1.5  # the right edge moves out of the frame
+    size = (fa.shape[-2] * s, fa.shape[-1] * s)
+    up_a, up_b = resize_flow(fa, size), resize_flow(fb, size)
+    img = torch.rand(1, 3, *size, generator=torch.Generator().manual_seed(0))
+    with torch.no_grad():
+        warped, occ = warp_with_mask(img, up_a, up_b, scale=s)
+        warped_full, occ_full = warp_with_mask(img, up_a, up_b)
+    assert torch.allclose(warped, warped_full, atol=1e-5)
+    assert ((occ > 0.5) != (occ_full > 0.5)).float().mean() < 0.025
+    assert (occ - occ_full).abs().mean() < 0.025
+    occ = occ[0, 0]
+    assert (occ[40:88, 81:87] > 0.6).all()  # the background the square uncovers, 8 px wide
+    assert (occ[40:88, 100:130] < 0.1).all() and (occ[:, :4] < 0.1).all()  # visible
+    assert (occ[:, 140:] > 0.9).all()  # matches beyond the right edge
 
 
 def test_fill_occlusions_takes_the_visible_neighbour():

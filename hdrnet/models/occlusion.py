@@ -10,7 +10,8 @@ import torch
 from kornia.core.check import KORNIA_CHECK_SHAPE
 from torch import Tensor
 
-from hdrnet.models.warp import backward_warp, sample_coords
+from hdrnet.models.layers import crop_to, upsample_to
+from hdrnet.models.warp import backward_warp, resize_flow, sample_coords
 
 __all__ = ["fb_inconsistency", "out_of_frame", "occlusion_mask", "fill_occlusions",
            "warp_with_mask"]
@@ -37,23 +38,34 @@ def fb_inconsistency(flow_ab: Tensor, flow_ba: Tensor, alpha1: float = FB_ALPHA1
     A pixel p of a is consistent when following f_ab to b and f_ba back returns to p.
     ``back``: f_ba already warped by f_ab, where the caller warped it with other channels.
     """
+    return torch.sigmoid(_fb_logit(flow_ab, flow_ba, alpha1, alpha2, temperature, back))
+
+
+def _fb_logit(flow_ab: Tensor, flow_ba: Tensor, alpha1: float, alpha2: float,
+              temperature: float, back: Tensor | None) -> Tensor:
+    """:func:`fb_inconsistency` before its sigmoid."""
     KORNIA_CHECK_SHAPE(flow_ab, ["B", "2", "H", "W"])
     KORNIA_CHECK_SHAPE(flow_ba, ["B", "2", "H", "W"])
     if back is None:
         back = backward_warp(flow_ba, flow_ab)  # f_ba at p + f_ab(p), [B, 2, H, W]
     err = (flow_ab + back).pow(2).sum(1, keepdim=True)
     bound = alpha1 * (flow_ab.pow(2).sum(1, keepdim=True) + back.pow(2).sum(1, keepdim=True)) + alpha2
-    return torch.sigmoid((err - bound) / temperature)
+    return (err - bound) / temperature
 
 
 def out_of_frame(flow: Tensor, temperature: float = OOF_TEMPERATURE,
                  margin: float = OOF_MARGIN) -> Tensor:
     """Soft mask (B, 1, H, W) of pixels whose match p + flow(p) falls outside the frame."""
+    return torch.sigmoid(_oof_logit(flow, temperature, margin))
+
+
+def _oof_logit(flow: Tensor, temperature: float, margin: float) -> Tensor:
+    """:func:`out_of_frame` before its sigmoid."""
     _, _, h, w = flow.shape
     x, y = sample_coords(flow)  # [B, H, W] each
     # signed distance inside the frame [0, w-1] x [0, h-1]; negative outside
     inside = torch.minimum(torch.minimum(x, (w - 1) - x), torch.minimum(y, (h - 1) - y))
-    return torch.sigmoid(-(inside + margin) / temperature).unsqueeze(1)
+    return (-(inside + margin) / temperature).unsqueeze(1)
 
 
 def occlusion_mask(flow_ab: Tensor, flow_ba: Tensor, back: Tensor | None = None) -> Tensor:
@@ -62,6 +74,23 @@ def occlusion_mask(flow_ab: Tensor, flow_ba: Tensor, back: Tensor | None = None)
     fb = fb_inconsistency(flow_ab, flow_ba, back=back)
     oof = out_of_frame(flow_ab)
     return 1.0 - (1.0 - fb) * (1.0 - oof)
+
+
+def _grid_occlusion_mask(flow_ab: Tensor, flow_ba: Tensor, scale: int) -> Tensor:
+    """:func:`occlusion_mask` of full-resolution flows that are smooth at 1/scale: both tests'
+    logits computed there (the flows resized back to that grid; the bounds in frame pixels,
+    the grid's outermost centres (scale - 1) / 2 frame pixels inside the frame's), upsampled,
+    and only the sigmoids and their union at full resolution, as sharp as the full-resolution
+    test."""
+    size = flow_ab.shape[-2:]
+    small = (-(-size[0] // scale), -(-size[1] // scale))
+    ab, ba = resize_flow(flow_ab, small), resize_flow(flow_ba, small)
+    logits = torch.cat([
+        _fb_logit(ab, ba, FB_ALPHA1, FB_ALPHA2 / scale**2, FB_TEMPERATURE / scale**2, None),
+        _oof_logit(ab, OOF_TEMPERATURE / scale, (OOF_MARGIN + (scale - 1) / 2) / scale)], 1)
+    keep = torch.sigmoid(crop_to(upsample_to(logits, (small[0] * scale, small[1] * scale)),
+                                 size).neg_())  # 1 - mask, per test
+    return 1.0 - keep[:, :1] * keep[:, 1:]
 
 
 def fill_occlusions(warp_a: Tensor, warp_b: Tensor, occ_a: Tensor, occ_b: Tensor
@@ -78,15 +107,22 @@ def fill_occlusions(warp_a: Tensor, warp_b: Tensor, occ_a: Tensor, occ_b: Tensor
     return fixed_a, fixed_b
 
 
-def warp_with_mask(image: Tensor, flow_ab: Tensor, flow_ba: Tensor) -> tuple[Tensor, Tensor]:
+def warp_with_mask(image: Tensor, flow_ab: Tensor, flow_ba: Tensor, scale: int = 1
+                   ) -> tuple[Tensor, Tensor]:
     """``image`` (frame b) warped onto a by ``flow_ab``, and the occlusion mask of ``flow_ab``.
 
-    The image and the backward flow the consistency test needs are sampled at the same
-    positions, so they are warped in one call (the values are those of two separate warps).
+    ``scale`` > 1: the flows are smooth at 1/scale of the frame (the flow CNN's grid, whence
+    they were upsampled), and the tests run there (:func:`_grid_occlusion_mask`): the warp
+    moves the image's channels alone, and only the masks' sigmoids run at full resolution.
+    At ``scale`` 1 the image and the backward flow the consistency test needs are sampled at
+    the same positions, so they are warped in one call (the values are those of two separate
+    warps).
 
     Returns:
         (B, C, H, W) warped image, (B, 1, H, W) mask (1 = occluded).
     """
+    if scale > 1:
+        return backward_warp(image, flow_ab), _grid_occlusion_mask(flow_ab, flow_ba, scale)
     c = image.shape[1]
     both = backward_warp(torch.cat([image, flow_ba], 1), flow_ab)
     return both[:, :c], occlusion_mask(flow_ab, flow_ba, back=both[:, c:])
