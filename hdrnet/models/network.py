@@ -23,7 +23,7 @@ from hdrnet.models.hypotheses import refine_flows, select_flows
 from hdrnet.models.inputs import Ablation, Flows, Frames, Scales
 from hdrnet.models.layers import crop_to, downsample, pad_to_multiple
 from hdrnet.models.occlusion import fill_occlusions, warp_with_mask
-from hdrnet.models.unseen import fill_unseen, unseen_fields
+from hdrnet.models.unseen import NEIGHBOUR_SEARCH_ROUNDS, fill_unseen, unseen_fields
 from hdrnet.models.warp import resize_flow
 from hdrnet.photometry import CANONICAL, clip_consistency, hat_weight, match_gains
 
@@ -38,6 +38,11 @@ NATIVE = Scales()
 FULL = Ablation()
 #: smallest frame side the graph accepts
 MIN_SIZE = 32
+
+
+def _config_view(key: str, doc: str | None = None) -> property:
+    """A read-only view of ``HDRNet.config[key]``."""
+    return property(lambda self: self.config[key], doc=doc)
 
 
 class HDRNet(nn.Module):
@@ -119,38 +124,15 @@ class HDRNet(nn.Module):
     # ------------------------------------------------------------------ configuration
     # read-only views of ``config`` (saved with the weights): a call changes resolution and
     # parts with ``scales`` / ``ablation``, never the network
-    @property
-    def num_exposures(self) -> int:
-        return self.config["num_exposures"]
-
-    @property
-    def flow_scale(self) -> int:
-        """The flow CNN runs at 1/flow_scale of the frame (times ``Scales.flow``)."""
-        return self.config["flow_scale"]
-
-    @property
-    def exposure_matched(self) -> bool:
-        return self.config["exposure_matched"]
-
-    @property
-    def occlusion_fixing(self) -> bool:
-        return self.config["occlusion_fixing"]
-
-    @property
-    def refinement(self) -> bool:
-        return self.config["refinement"]
-
-    @property
-    def unseen_fill(self) -> bool:
-        return self.config["unseen_fill"]
-
-    @property
-    def coarse_hypothesis(self) -> bool:
-        return self.config["coarse_hypothesis"]
-
-    @property
-    def local_search(self) -> bool:
-        return self.config["local_search"]
+    num_exposures = _config_view("num_exposures")
+    flow_scale = _config_view("flow_scale", "The flow CNN runs at 1/flow_scale of the frame "
+                              "(times ``Scales.flow``).")
+    exposure_matched = _config_view("exposure_matched")
+    occlusion_fixing = _config_view("occlusion_fixing")
+    refinement = _config_view("refinement")
+    unseen_fill = _config_view("unseen_fill")
+    coarse_hypothesis = _config_view("coarse_hypothesis")
+    local_search = _config_view("local_search")
 
     @property
     def frames_per_sample(self) -> int:
@@ -173,7 +155,8 @@ class HDRNet(nn.Module):
     def pair_flows(self, lin_a: Tensor, ev_a: Tensor, ldr_a: Tensor, lin_b: Tensor, ev_b: Tensor,
                    ldr_b: Tensor, *, flow_scale: int | None = None, levels: bool = False,
                    ablation: Ablation = FULL, images: tuple[Tensor, Tensor] | None = None,
-                   on_grid: bool = False) -> tuple[Tensor, Tensor, list[Tensor]]:
+                   on_grid: bool = False, rounds: int | None = None
+                   ) -> tuple[Tensor, Tensor, list[Tensor]]:
         """Flows a->b and b->a of a pair of frames, in one batched pass (two with the coarse
         hypothesis).
 
@@ -189,6 +172,7 @@ class HDRNet(nn.Module):
                 (then ``lin_*`` and ``ldr_*`` give only the frame size).
             on_grid: the flows on the grid they were made on, for :meth:`flow_to_frame`
                 later (a stream caches them there: 1/flow_scale² of the memory).
+            rounds: the local search's rounds before any densification (default its own).
 
         Returns:
             flow_ab, flow_ba (B, 2, H, W) in pixels; the levels [(2B, 2, H, W)] coarsest first,
@@ -217,7 +201,8 @@ class HDRNet(nn.Module):
             chosen = pyramid[-1]  # straight to the frame, one interpolation
         if self.local_search and ablation.local_search:
             off = {**({} if ablation.densify else {"dense": 0}),
-                   **({} if ablation.coarse_search else {"levels": 0})}
+                   **({} if ablation.coarse_search else {"levels": 0}),
+                   **({} if rounds is None else {"rounds": rounds})}
             chosen = refine_flows(small, resize_flow(chosen, small.shape[-2:]), **off)
         flow = chosen if on_grid else self.flow_to_frame(chosen, size, flow_scale)
         full = [crop_to(resize_flow(p, padded), size) for p in pyramid] if levels else []
@@ -340,12 +325,13 @@ class HDRNet(nn.Module):
                       images: tuple[Tensor, Tensor] | None = None, on_grid: bool = False
                       ) -> tuple[Tensor, Tensor]:
         """Flows a->b and b->a between the two same-exposure neighbours of a missing exposure,
-        for the unseen fill: the flow CNN once, then the local search without densification
-        (what each choice measured: README, "Quality benchmark")."""
+        for the unseen fill: the flow CNN once, then NEIGHBOUR_SEARCH_ROUNDS of the local
+        search without densification (what each choice measured: README, "Quality
+        benchmark")."""
         once = Ablation(coarse_hypothesis=False, densify=False)
         f_ab, f_ba, _ = self.pair_flows(lin_a, ev_a, ldr_a, lin_b, ev_b, ldr_b,
                                         flow_scale=flow_scale, ablation=once, images=images,
-                                        on_grid=on_grid)
+                                        on_grid=on_grid, rounds=NEIGHBOUR_SEARCH_ROUNDS)
         return f_ab, f_ba
 
     def group_frames(self, n: int) -> tuple[list[int], list[int]]:

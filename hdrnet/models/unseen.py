@@ -37,7 +37,8 @@ from hdrnet.models.occlusion import fb_inconsistency
 from hdrnet.models.warp import backward_warp, resize_flow
 from hdrnet.photometry import CANONICAL
 
-__all__ = ["unseen_mask", "neighbour_flows_to_ref", "fill_unseen", "match_gate", "unseen_fields"]
+__all__ = ["unseen_mask", "neighbour_flows_to_ref", "fill_unseen", "match_gate", "unseen_fields",
+           "NEIGHBOUR_SEARCH_ROUNDS"]
 
 #: a matched linear value counts as clipped from CLIP_LO (partly) to CLIP_HI (fully): the flow
 #: CNN's inputs are clipped at 1, and the last few percent below it carry little texture in
@@ -56,6 +57,13 @@ FB_ALPHA2 = 4.0
 #: 28.34 / 30.00; (0.015, 0.04) 31.10 / 35.92, 28.36 / 30.01
 MATCH_LO = 0.02
 MATCH_HI = 0.05
+#: rounds of the local search (each scoring every shift within ±2 px, coarse to fine, no
+#: densification) on the neighbours' flow. Photo windows, 2 exposures, PSNR-T (PSNR-L) slow /
+#: fast, 256² (12 windows): two rounds 31.21 (35.97) / 29.33 (31.19) dB, one 31.21 (35.98) /
+#: 29.41 (31.37); 1080p (6): two 31.06 (35.41) / 29.01 (29.96), one 31.06 (35.37) / 29.05
+#: (29.98); one round less: 1080p 1.86, 1.84 -> 1.80, 1.81 s per 2-exposure frame, mean over
+#: cycles (3 exposures 3.42, 3.48 -> 3.31, 3.36), side by side
+NEIGHBOUR_SEARCH_ROUNDS = 1
 #: the mask is widened and softened by a box filter of this size (pixels), so that the fill
 #: also covers the blurred rim of a clipped region and does not switch abruptly
 MASK_BLUR = 5
