@@ -214,6 +214,19 @@ def test_the_coarse_search_level_reaches_further() -> None:
     assert float((pyramid - true)[inner].norm(dim=1).mean()) < 0.2
 
 
+def test_a_second_coarse_search_level_reaches_further_still() -> None:
+    """A 14-px shift from a zero start: beyond one halving (7 px there, more than its rounds
+    reach from nothing), found with two (3.5 px on the grid quartered)."""
+    imgs = _shifted_pair(14.0, size=128)
+    true = torch.cat([_uniform(14.0, 1, 128), _uniform(-14.0, 1, 128)])
+    start = torch.zeros(2, 2, 128, 128)
+    inner = (..., slice(32, -32), slice(32, -32))
+    one = refine_flows(imgs, start, levels=1)
+    two = refine_flows(imgs, start, levels=2)
+    assert float((one - true)[inner].norm(dim=1).mean()) > 4.0
+    assert float((two - true)[inner].norm(dim=1).mean()) < 0.2
+
+
 def test_the_search_box_filter_equals_the_padded_box() -> None:
     """The running-sum box filter (edge windows from the edge sample, no padded copy) against
     the replicate-padded average pooling, on grids from too small for the edge formulas up."""

@@ -24,8 +24,8 @@ CNN or the noise gave. So the search ends as DIS's patch search does, with a den
 (:func:`densify`): each pixel's flow becomes the average of its box's flows weighted by how
 sharply each one's error rises off its minimum in the last search round (the weaker axis's
 curvature, over the error itself), and one more search round starts from there;
-DENSE_ITERATIONS times. All of it runs coarse to fine: first on the grid halved
-(SEARCH_LEVELS), whose result starts the search on the grid itself, so fast motion comes
+DENSE_ITERATIONS times. All of it runs coarse to fine: first on the grid halved three times
+(SEARCH_LEVELS), each level's result starting the next, so fast motion comes
 within the rounds' reach.
 """
 
@@ -63,11 +63,17 @@ SEARCH_TIE_BREAK = 1e-3
 #: 4 % of a 1080p frame. Not run on the unseen fill's neighbour flow (no gain there).
 DENSE_ITERATIONS = 3
 #: the whole search (rounds and densification) runs first on the grid halved this many times,
-#: its result upsampled to start the finer level: a round's ±2 px reach ±4 px of the grid. 2
-#: exposures, photo windows, PSNR-T slow / fast, 256² (12), 720p (8), 1080p (6): no halving
-#: 31.22 / 28.71, 30.04 / 27.42 and 30.75 / 28.15 dB; one 31.21 / 29.33, 30.28 / 28.17 and
-#: 31.04 / 28.98
-SEARCH_LEVELS = 1
+#: coarsest first, each level's result upsampled to start the next: a round's ±2 px reach ±4 px
+#: of the grid from one halving, ±16 px from three. 2 exposures, photo windows, PSNR-T slow /
+#: fast, 256² (12), 720p (8), 1080p (6): no halving 31.22 / 28.71, 30.04 / 27.42 and 30.75 /
+#: 28.15 dB; one 31.21 / 29.33, 30.28 / 28.17 and 31.04 / 28.98. Later (one neighbour search
+#: round, grid occlusion masks), one / two / three: 256² 31.21 / 29.41, 31.18 / 29.68, 31.16 /
+#: 29.74; 720p 30.29 / 28.22, 30.38 / 28.81, 30.40 / 29.15; 1080p 31.06 / 29.05, 31.06 / 29.40,
+#: 31.00 / 29.70 (PSNR-L fast 29.98, 30.76, 32.43); 3 exposures 256² 34.91 / 29.24, 34.92 /
+#: 29.58, 34.88 / 29.70, 720p 34.62 / 29.63, 34.54 / 30.46, 34.42 / 31.60. The third level
+#: trades up to 0.12 dB on slow motion (and 0.1-0.2 dB PSNR-L on fast motion at 256²) for
+#: 0.1-1.1 dB PSNR-T on fast motion
+SEARCH_LEVELS = 3
 #: no level below this many px on its shorter side
 SEARCH_MIN_SIDE = 32
 DENSE_RADIUS = 4

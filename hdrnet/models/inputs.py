@@ -133,7 +133,7 @@ class Ablation:
             (:func:`hdrnet.models.hypotheses.refine_flows`).
         densify: the local search ends with rounds of confidence-weighted densification
             (:func:`hdrnet.models.hypotheses.densify`), each followed by a search round.
-        coarse_search: the local search runs on a halved grid first (coarse to fine).
+        coarse_search: the local search runs on halved grids first (coarse to fine).
     """
 
     unseen_fill: bool = True
