@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import pytest
 import torch
 from conftest import tiny_net
 
@@ -200,31 +201,19 @@ def test_refine_flows_without_densification_is_the_plain_search() -> None:
     assert torch.equal(again, start)
 
 
-def test_the_coarse_search_level_reaches_further() -> None:
-    """From a zero start, an 8-px shift is beyond what the search finds on the grid itself (its
-    first rounds see no better shift nearby) and found when it runs on the halved grid first,
-    where it is 4 px."""
-    imgs = _shifted_pair(8.0, size=96)
-    true = torch.cat([_uniform(8.0, 1, 96), _uniform(-8.0, 1, 96)])
-    start = torch.zeros(2, 2, 96, 96)
-    inner = (..., slice(24, -24), slice(24, -24))
-    flat = refine_flows(imgs, start, levels=0)
-    pyramid = refine_flows(imgs, start, levels=1)
-    assert float((flat - true)[inner].norm(dim=1).mean()) > 4.0
-    assert float((pyramid - true)[inner].norm(dim=1).mean()) < 0.2
-
-
-def test_a_second_coarse_search_level_reaches_further_still() -> None:
-    """A 14-px shift from a zero start: beyond one halving (7 px there, more than its rounds
-    reach from nothing), found with two (3.5 px on the grid quartered)."""
-    imgs = _shifted_pair(14.0, size=128)
-    true = torch.cat([_uniform(14.0, 1, 128), _uniform(-14.0, 1, 128)])
-    start = torch.zeros(2, 2, 128, 128)
-    inner = (..., slice(32, -32), slice(32, -32))
-    one = refine_flows(imgs, start, levels=1)
-    two = refine_flows(imgs, start, levels=2)
-    assert float((one - true)[inner].norm(dim=1).mean()) > 4.0
-    assert float((two - true)[inner].norm(dim=1).mean()) < 0.2
+@pytest.mark.parametrize("shift,size,levels", [(8.0, 96, 1), (14.0, 128, 2)])
+def test_each_coarse_search_level_reaches_further(shift: float, size: int, levels: int) -> None:
+    """From a zero start, a shift beyond what the search finds with one level less (its first
+    rounds see no better shift nearby: 8 px on the grid itself, 7 px on the grid halved) is
+    found with one more (4 px on the grid halved, 3.5 px on the grid quartered)."""
+    imgs = _shifted_pair(shift, size=size)
+    true = torch.cat([_uniform(shift, 1, size), _uniform(-shift, 1, size)])
+    start = torch.zeros(2, 2, size, size)
+    inner = (..., slice(size // 4, -(size // 4)), slice(size // 4, -(size // 4)))
+    fewer = refine_flows(imgs, start, levels=levels - 1)
+    more = refine_flows(imgs, start, levels=levels)
+    assert float((fewer - true)[inner].norm(dim=1).mean()) > 4.0
+    assert float((more - true)[inner].norm(dim=1).mean()) < 0.2
 
 
 def test_the_search_box_filter_equals_the_padded_box() -> None:
