@@ -126,7 +126,8 @@ def test_upsampling_by_whole_factors_equals_interpolate(shape, size):
     assert x.grad is not None and torch.isfinite(x.grad).all()
 
 
-def test_occlusion_mask_on_the_flow_grid_matches_the_full_resolution_one():
+@pytest.mark.parametrize("cut", [(0, 0), (3, 5)])
+def test_occlusion_mask_on_the_flow_grid_matches_the_full_resolution_one(cut):
     """Flows upsampled from a 1/4 grid (as the flow CNN's are at 1080p): the tests' logits made
     on that grid and upsampled find the same disocclusion and out-of-frame regions, as sharply,
     as the tests at full resolution (edges within a pixel), and the warped image is the same."""
@@ -135,6 +136,9 @@ def test_occlusion_mask_on_the_flow_grid_matches_the_full_resolution_one():
     fa[:, 0, :, 34:] = 1.5  # the right edge moves out of the frame
     size = (fa.shape[-2] * s, fa.shape[-1] * s)
     up_a, up_b = resize_flow(fa, size), resize_flow(fb, size)
+    # a frame that is not a multiple of the grid (e.g. a tile): cut rows and columns off
+    size = (size[0] - cut[0], size[1] - cut[1])
+    up_a, up_b = up_a[..., : size[0], : size[1]], up_b[..., : size[0], : size[1]]
     img = torch.rand(1, 3, *size, generator=torch.Generator().manual_seed(0))
     with torch.no_grad():
         warped, occ = warp_with_mask(img, up_a, up_b, scale=s)
@@ -146,6 +150,22 @@ def test_occlusion_mask_on_the_flow_grid_matches_the_full_resolution_one():
     assert (occ[40:88, 81:87] > 0.6).all()  # the background the square uncovers, 8 px wide
     assert (occ[40:88, 100:130] < 0.1).all() and (occ[:, :4] < 0.1).all()  # visible
     assert (occ[:, 140:] > 0.9).all()  # matches beyond the right edge
+
+
+@pytest.mark.parametrize("size", [(64, 96), (61, 93)])
+def test_the_grid_out_of_frame_test_finds_the_frame_edge_of_any_size(size):
+    """A uniform 2.5-px motion to the right and down, on a frame that is or is not a multiple
+    of the flow grid (a tile need not be): the grid's test flags the same last columns and rows
+    as the full-resolution one, to the pixel."""
+    flow = torch.full((1, 2, size[0] // 4 + 1, size[1] // 4 + 1), 2.5 / 4)
+    full = resize_flow(flow, ((size[0] // 4 + 1) * 4, (size[1] // 4 + 1) * 4))
+    full = full[..., : size[0], : size[1]].contiguous()
+    img = torch.rand(1, 3, *size, generator=torch.Generator().manual_seed(0))
+    with torch.no_grad():
+        _, occ = warp_with_mask(img, full, -full, scale=4)
+        _, occ_full = warp_with_mask(img, full, -full)
+    assert torch.equal(occ > 0.5, occ_full > 0.5)
+    assert (occ[0, 0, :, -2:] > 0.5).all() and (occ[0, 0, :-4, :-4] < 0.1).all()
 
 
 def test_fill_occlusions_takes_the_visible_neighbour():

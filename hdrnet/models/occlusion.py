@@ -10,7 +10,7 @@ import torch
 from kornia.core.check import KORNIA_CHECK_SHAPE
 from torch import Tensor
 
-from hdrnet.models.layers import crop_to, upsample_to
+from hdrnet.models.layers import crop_to, pad_to_multiple, upsample_to
 from hdrnet.models.warp import backward_warp, resize_flow, sample_coords
 
 __all__ = ["fb_inconsistency", "out_of_frame", "occlusion_mask", "fill_occlusions",
@@ -59,12 +59,15 @@ def out_of_frame(flow: Tensor, temperature: float = OOF_TEMPERATURE,
     return torch.sigmoid(_oof_logit(flow, temperature, margin))
 
 
-def _oof_logit(flow: Tensor, temperature: float, margin: float) -> Tensor:
-    """:func:`out_of_frame` before its sigmoid."""
+def _oof_logit(flow: Tensor, temperature: float, margin: float,
+               extent: tuple[float, float, float, float] | None = None) -> Tensor:
+    """:func:`out_of_frame` before its sigmoid. ``extent``: the frame's outermost pixel centres
+    (x0, x1, y0, y1) in the flow grid's coordinates (default: the grid's own, 0..w-1, 0..h-1)."""
     _, _, h, w = flow.shape
+    x0, x1, y0, y1 = (0.0, w - 1.0, 0.0, h - 1.0) if extent is None else extent
     x, y = sample_coords(flow)  # [B, H, W] each
-    # signed distance inside the frame [0, w-1] x [0, h-1]; negative outside
-    inside = torch.minimum(torch.minimum(x, (w - 1) - x), torch.minimum(y, (h - 1) - y))
+    # signed distance inside the frame [x0, x1] x [y0, y1]; negative outside
+    inside = torch.minimum(torch.minimum(x - x0, x1 - x), torch.minimum(y - y0, y1 - y))
     return (-(inside + margin) / temperature).unsqueeze(1)
 
 
@@ -78,16 +81,19 @@ def occlusion_mask(flow_ab: Tensor, flow_ba: Tensor, back: Tensor | None = None)
 
 def _grid_occlusion_mask(flow_ab: Tensor, flow_ba: Tensor, scale: int) -> Tensor:
     """:func:`occlusion_mask` of full-resolution flows that are smooth at 1/scale: both tests'
-    logits computed there (the flows resized back to that grid; the bounds in frame pixels,
-    the grid's outermost centres (scale - 1) / 2 frame pixels inside the frame's), upsampled,
-    and only the sigmoids and their union at full resolution, as sharp as the full-resolution
-    test."""
+    logits computed there (the flows, edge-padded to a multiple of ``scale``, resized back to
+    that grid; the bounds in frame pixels, and the frame's outermost pixel centres where they
+    fall on the grid), upsampled, and only the sigmoids and their union at full resolution, as
+    sharp as the full-resolution test."""
     size = flow_ab.shape[-2:]
-    small = (-(-size[0] // scale), -(-size[1] // scale))
-    ab, ba = resize_flow(flow_ab, small), resize_flow(flow_ba, small)
+    ab, ba = pad_to_multiple(flow_ab, scale)[0], pad_to_multiple(flow_ba, scale)[0]
+    small = (ab.shape[-2] // scale, ab.shape[-1] // scale)
+    ab, ba = resize_flow(ab, small), resize_flow(ba, small)
+    # frame pixel p lies at grid position (p + 0.5) / scale - 0.5
+    extent = tuple((p + 0.5) / scale - 0.5 for p in (0, size[1] - 1, 0, size[0] - 1))
     logits = torch.cat([
         _fb_logit(ab, ba, FB_ALPHA1, FB_ALPHA2 / scale**2, FB_TEMPERATURE / scale**2, None),
-        _oof_logit(ab, OOF_TEMPERATURE / scale, (OOF_MARGIN + (scale - 1) / 2) / scale)], 1)
+        _oof_logit(ab, OOF_TEMPERATURE / scale, OOF_MARGIN / scale, extent)], 1)
     keep = torch.sigmoid(crop_to(upsample_to(logits, (small[0] * scale, small[1] * scale)),
                                  size).neg_())  # 1 - mask, per test
     return 1.0 - keep[:, :1] * keep[:, 1:]
