@@ -225,3 +225,16 @@ def test_the_search_box_filter_equals_the_padded_box() -> None:
         x = torch.rand(*shape, generator=g)
         assert torch.allclose(_box_many(x, radius), _box(x, radius), atol=1e-6)
         assert torch.allclose(_box_many(x, radius, 0.5), 0.5 * _box(x, radius), atol=1e-6)
+
+
+def test_densify_stays_within_the_flows_it_averages() -> None:
+    """Near-zero confidence beside a confident stretch of the same rows: the weighted average
+    stays a convex combination of the box's flows (float32 running sums made flows of
+    thousands of pixels from ones of at most 250 there)."""
+    g = torch.Generator().manual_seed(0)
+    confidence = torch.rand(2, 1, 136, 240, generator=g) * 300
+    confidence[..., :, 120:] = torch.rand(2, 1, 136, 120, generator=g) * 1e-7
+    confidence[..., 60:, :] = torch.rand(2, 1, 76, 240, generator=g) * 1e-7
+    flow = torch.randn(2, 2, 136, 240, generator=g) * 50
+    out = densify(flow, confidence)
+    assert float(out.abs().max()) <= float(flow.abs().max()) + 1e-3

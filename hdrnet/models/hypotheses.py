@@ -228,8 +228,13 @@ def densify(flow: Tensor, confidence: Tensor, radius: int = DENSE_RADIUS) -> Ten
     Args:
         flow: (B, 2, h, w); confidence: (B, 1, h, w), >= 0.
     """
-    total = _box_many(confidence, radius)
-    mean = _box_many(confidence * flow, radius) / total.clamp_min(1e-12)
+    # running sums in float64: confidences span many orders of magnitude, and in float32 a
+    # box of near-zero confidence next to a confident stretch of the same row is the small
+    # difference of two large sums, whose rounding then divides a weighted flow sum of the same
+    # rounding into flows of thousands of pixels (seen on a 4K frame)
+    wide = confidence.double()
+    total = _box_many(wide, radius)
+    mean = (_box_many(wide * flow.double(), radius) / total.clamp_min(1e-12)).to(flow.dtype)
     return torch.where(total > 1e-9, mean, flow)
 
 

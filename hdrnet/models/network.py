@@ -402,7 +402,8 @@ class HDRNet(nn.Module):
                 flow_to_ref[:, i], flow_to_ref[:, j] = fa_back[rows], fb_back[rows]
         # the neighbours' linear values (the missing exposure) warped onto the reference, and
         # their occlusion masks [kB, 1, H, W], made on the flows' own grid
-        warp_a, occ_a = warp_with_mask(grp(lin, ia), fa, fa_back, grid := self.flow_scale * scales.flow)
+        grid = self.flow_scale * scales.flow
+        warp_a, occ_a = warp_with_mask(grp(lin, ia), fa, fa_back, grid)
         warp_b, occ_b = warp_with_mask(grp(lin, ib), fb, fb_back, grid)
         if self.occlusion_fixing and ablation.occlusion_fixing:
             warp_a, warp_b = fill_occlusions(warp_a, warp_b, occ_a, occ_b)
