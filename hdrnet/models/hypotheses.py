@@ -135,7 +135,7 @@ def _box_many(err: Tensor, radius: int, scale: float = 1.0) -> Tensor:
     depthwise convolutions."""
     side = 2 * radius + 1
     if min(err.shape[-2:]) < side + 1:  # too small for the edge formulas: pad instead
-        return _box(err, radius).mul_(scale)
+        return _box(err, radius) * scale  # (_box returns err itself for radius 0)
     return _box_sums(_box_sums(err, radius, -1), radius, -2).mul_(scale / (side * side))
 
 
