@@ -20,6 +20,8 @@ Scores PSNR-T, PSNR-L and SSIM-T (shared/DESIGN.md; means over frames) of:
 - the same merge without alignment (zero flow: neighbours used as they are);
 - a classical pipeline: OpenCV DIS optical flow between exposure-matched frames, then the same
   occlusion test, refinement and merge;
+- the true flow: the renderer's flows in place of hdrnet's, then the same occlusion test,
+  refinement and merge (what alignment alone can still gain);
 - the oracle: the true missing exposure of the same instant, perfectly aligned, then the same
   merge.
 Writes a Markdown table and a PNG grid (inputs, result, ground truth, error, flow).
@@ -123,6 +125,9 @@ def run_method(net: HDRNet, sample: dict, method: str, scales: Scales = Scales()
         out = net(frames, Flows(zero, zero), scales=scales)
     elif method == "dis":
         out = net(frames, Flows(*dis_flows(sample)), scales=scales)
+    elif method == "true_flow":  # the renderer's flows: alignment's upper bound, same heads
+        out = net(frames, Flows(sample["flow_ref_to"][None], sample["flow_to_ref"][None]),
+                  scales=scales)
     else:
         raise ValueError(method)
     return out["hdr"][0], out["flow_ref_to"][0, c - 1]
@@ -189,7 +194,7 @@ def evaluate(args: argparse.Namespace) -> list[dict]:
                                          phase=phase)
                 for phase in phases]
         methods = ["hdrnet", "no_occlusion_fixing", "no_refinement", "no_alignment", "dis",
-                   "oracle"]
+                   "true_flow", "oracle"]
         if net.unseen_fill:
             methods.insert(1, "no_unseen_fill")
         if net.coarse_hypothesis:
@@ -268,6 +273,7 @@ LABELS = {
     "no_refinement": "hdrnet without refinement (its prior: visibility-weighted warps)",
     "no_alignment": "same merge, no alignment (zero flow)",
     "dis": "OpenCV DIS flow (exposure-matched) + same merge",
+    "true_flow": "the renderer's true flow + same occlusion test and heads",
     "oracle": "oracle: true missing exposure, same merge",
 }
 

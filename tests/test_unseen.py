@@ -6,6 +6,7 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
+import hdrnet.models.unseen as unseen
 from hdrnet.data.datasets import SyntheticHDRVideoDataset
 from hdrnet.data.photos import photo_albedos, random_photo_albedo
 from hdrnet.data.synthetic import SceneConfig
@@ -18,6 +19,8 @@ from hdrnet.models.unseen import (
     fill_unseen,
     match_gate,
     neighbour_flows_to_ref,
+    pair_agreement,
+    unseen_fields,
     unseen_mask,
 )
 
@@ -58,6 +61,36 @@ def test_match_gate_trusts_a_flow_that_aligns_the_neighbours() -> None:
     inner = (slice(None), slice(None), slice(8, -8), slice(8, -8))
     assert bool((match_gate(a, b, right)[inner] == 1.0).all())
     assert float(match_gate(a, b, torch.zeros_like(right))[inner].max()) == 0.0
+
+
+def _uniform_x(dx: float, size: int = 48) -> torch.Tensor:
+    flow = torch.zeros(1, 2, size, size)
+    flow[:, 0] = dx
+    return flow
+
+
+def test_the_reference_keeps_its_own_flows_where_they_align_the_neighbours_better(
+        monkeypatch) -> None:
+    # the reference sees texture T, fully clipped; a saw it 3 px to the left (ref->a = -3 px),
+    # b 3 px to the right (ref->b = +3 px)
+    torch.manual_seed(0)
+    texture = F.avg_pool2d(torch.rand(1, 3, 48, 48), 3, stride=1, padding=1)
+    lin_a, lin_b = torch.roll(texture, -3, dims=-1), torch.roll(texture, 3, dims=-1)
+    right = (_uniform_x(-3.0), _uniform_x(3.0))
+    inner = (slice(None), slice(None), slice(10, -10), slice(10, -10))
+    assert float(pair_agreement(lin_a, lin_b, *right)[inner].max()) < 1e-5
+    assert float(pair_agreement(lin_a, lin_b, _uniform_x(0.0), _uniform_x(0.0))[inner].min()) > 0.05
+    # a wrong (zero) neighbour flow that the neighbour gates let through
+    monkeypatch.setattr(unseen, "MATCH_LO", 100.0)
+    monkeypatch.setattr(unseen, "MATCH_HI", 1000.0)
+    args = (torch.ones(1, 3, 48, 48), lin_a, lin_b, torch.zeros(1, 2, 2, 48, 48),
+            torch.tensor([0.5]), torch.tensor([True]), torch.tensor([8.0]))
+    untested = unseen_fields(*args)[1][0]
+    assert bool((untested[inner] == 1.0).all())  # the whole clipped reference would be filled
+    kept = unseen_fields(*args, own=right)[1][0]
+    assert float(kept[inner].max()) == 0.0  # its own flows align a and b, the fill does not
+    tie = unseen_fields(*args, own=(_uniform_x(0.0), _uniform_x(0.0)))[1][0]
+    torch.testing.assert_close(tie, untested)  # no better: the fill stays
 
 
 def test_fill_changes_only_clipped_regions_of_a_bright_reference() -> None:

@@ -37,7 +37,7 @@ from torch import Tensor
 
 from hdrnet.models.warp import backward_warp, resize_flow
 
-__all__ = ["match_error", "select_flows", "refine_flows", "densify"]
+__all__ = ["match_error", "box_difference", "select_flows", "refine_flows", "densify"]
 
 #: half side of the box over which the matching error is averaged, in flow-input pixels
 SELECT_RADIUS = 4
@@ -90,7 +90,13 @@ def match_error(src: Tensor, dst: Tensor, flow: Tensor, radius: int = SELECT_RAD
     Returns:
         (B, 1, H, W) mean absolute difference over channels, averaged over the box.
     """
-    return _box((src - backward_warp(dst, flow)).abs().mean(1, keepdim=True), radius)
+    return box_difference(src, backward_warp(dst, flow), radius)
+
+
+def box_difference(a: Tensor, b: Tensor, radius: int = SELECT_RADIUS) -> Tensor:
+    """Mean absolute difference (B, 1, H, W) of two aligned (B, C, H, W) images over channels,
+    averaged over a (2r+1)² box."""
+    return _box((a - b).abs().mean(1, keepdim=True), radius)
 
 
 def _box(err: Tensor, radius: int) -> Tensor:

@@ -392,7 +392,7 @@ class HDRNet(nn.Module):
             gain = torch.exp2((ev_ref.repeat(k) - ev_k).clamp_min(0.0))  # a, b matched to ref
             subs, (m_ref, m_a, m_b) = unseen_fields(
                 lin[:, c].repeat(k, 1, 1, 1), grp(lin, ia), grp(lin, ib), between, frac, darker,
-                gain, scale=self.flow_scale * scales.flow)
+                gain, scale=self.flow_scale * scales.flow, own=(fa, fb))
             fa, fb = fill_unseen(fa, subs[0], m_ref), fill_unseen(fb, subs[1], m_ref)
             fa_back, fb_back = fill_unseen(fa_back, subs[2], m_a), fill_unseen(fb_back, subs[3], m_b)
             flow_ref_to, flow_to_ref = flow_ref_to.clone(), flow_to_ref.clone()

@@ -22,6 +22,13 @@ their box-averaged difference after the warp (:func:`match_gate`) tells a right 
 wrong one exactly in the regions the fill is for. Fast motion (twice the per-frame motion
 between the two) often puts that flow out of the flow CNN's reach.
 
+Where the reference can match nothing, its own flows may still be right (the CNN and the search
+carry motion in from the well-exposed surroundings), and at fast motion the neighbours' flow, over
+twice the per-frame motion, is often the worse one. The two neighbours decide that too: warped
+onto the reference by the right pair of flows, they agree with each other, clipped reference or
+not. So the reference's fill is kept only where its substitute flows make them agree at least as
+well as its own flows do (:func:`pair_agreement`).
+
 Masks are soft and computed from the linear values the flow CNN's inputs come from, so nothing
 here has weights, and the whole step stays differentiable.
 """
@@ -32,13 +39,13 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
-from hdrnet.models.hypotheses import match_error
+from hdrnet.models.hypotheses import box_difference, match_error
 from hdrnet.models.occlusion import fb_inconsistency
 from hdrnet.models.warp import backward_warp, resize_flow
 from hdrnet.photometry import CANONICAL
 
-__all__ = ["unseen_mask", "neighbour_flows_to_ref", "fill_unseen", "match_gate", "unseen_fields",
-           "NEIGHBOUR_SEARCH_ROUNDS"]
+__all__ = ["unseen_mask", "neighbour_flows_to_ref", "fill_unseen", "match_gate", "pair_agreement",
+           "unseen_fields", "NEIGHBOUR_SEARCH_ROUNDS"]
 
 #: a matched linear value counts as clipped from CLIP_LO (partly) to CLIP_HI (fully): the flow
 #: CNN's inputs are clipped at 1, and the last few percent below it carry little texture in
@@ -64,6 +71,13 @@ MATCH_HI = 0.05
 #: (29.98); one round less: 1080p 1.86, 1.84 -> 1.80, 1.81 s per 2-exposure frame, mean over
 #: cycles (3 exposures 3.42, 3.48 -> 3.31, 3.36), side by side
 NEIGHBOUR_SEARCH_ROUNDS = 1
+#: the reference's fill is kept fully where its substitutes align the two neighbours at least as
+#: well as its own flows do (:func:`pair_agreement`), and not at all where they are worse by this
+#: much (box-averaged mean absolute code difference). 12 photo windows at 256², 2 exposures,
+#: PSNR-T / PSNR-L slow, fast: fill without the test 31.16 / 36.05, 29.77 / 31.65 dB; with it
+#: (0.005) 31.18 / 36.04, 29.91 / 32.12 (0.002: 31.18 / 36.03, 29.92 / 32.12; 0.02: 31.17 /
+#: 36.05, 29.88 / 32.05); no fill at all 31.11 / 34.83, 29.94 / 32.23
+AGREEMENT_MARGIN = 0.005
 #: the mask is widened and softened by a box filter of this size (pixels), so that the fill
 #: also covers the blurred rim of a clipped region and does not switch abruptly
 MASK_BLUR = 5
@@ -121,8 +135,16 @@ def match_gate(code_a: Tensor, code_b: Tensor, flow_ab: Tensor) -> Tensor:
     return 1.0 - ((err - MATCH_LO) / (MATCH_HI - MATCH_LO)).clamp(0.0, 1.0)
 
 
+def pair_agreement(code_a: Tensor, code_b: Tensor, to_a: Tensor, to_b: Tensor) -> Tensor:
+    """How badly (B, 1, H, W) the neighbours a and b, warped onto the reference by the flows
+    ref->a ``to_a`` and ref->b ``to_b`` (B, 2, H, W), disagree: their box-averaged mean absolute
+    code difference. ``code_a``, ``code_b``: (B, 3, H, W) of one exposure."""
+    return box_difference(backward_warp(code_a, to_a), backward_warp(code_b, to_b))
+
+
 def unseen_fields(lin_ref: Tensor, lin_a: Tensor, lin_b: Tensor, between: Tensor, frac_a: Tensor,
-                  darker: Tensor, gain: Tensor, scale: int = 1
+                  darker: Tensor, gain: Tensor, scale: int = 1,
+                  own: tuple[Tensor, Tensor] | None = None
                   ) -> tuple[tuple[Tensor, ...], tuple[Tensor, Tensor, Tensor]]:
     """The substitute flows and the masks of the unseen fill for one missing exposure.
 
@@ -134,6 +156,9 @@ def unseen_fields(lin_ref: Tensor, lin_a: Tensor, lin_b: Tensor, between: Tensor
         gain: (B,) the neighbours' gain in exposure matching to the reference.
         scale: compute at 1/scale of the frame (the flow CNN's own resolution; the flows are
             smooth there) and upsample: the full-resolution work is then only the blend.
+        own: the reference's own flows ref->a and ref->b (B, 2, H, W): the reference's fill is
+            then kept only where its substitutes align a and b at least as well
+            (:data:`AGREEMENT_MARGIN`); None: no such test.
 
     Returns:
         (ref->a, ref->b, a->ref, b->ref) substitutes and the masks (m_ref, m_a, m_b), all at
@@ -161,8 +186,12 @@ def unseen_fields(lin_ref: Tensor, lin_a: Tensor, lin_b: Tensor, between: Tensor
     ok_a, ok_b = fb_a * match_a, fb_b * match_b
     # the reference's pixel: the match gates where it lands in a and in b
     match_ref = 0.5 * (backward_warp(match_a, subs[0]) + backward_warp(match_b, subs[1]))
-    masks = (0.5 * (fb_a + fb_b) * match_ref * unseen_mask(lo(lin_ref), torch.ones_like(gain)),
-             ok_a * unseen_mask(small_a, gain), ok_b * unseen_mask(small_b, gain))
+    m_ref = 0.5 * (fb_a + fb_b) * match_ref * unseen_mask(lo(lin_ref), torch.ones_like(gain))
+    if own is not None:
+        worse = (pair_agreement(code_a, code_b, *subs[:2])
+                 - pair_agreement(code_a, code_b, *(resize_flow(f, small) for f in own)))
+        m_ref = m_ref * (1.0 - worse / AGREEMENT_MARGIN).clamp(0.0, 1.0)
+    masks = (m_ref, ok_a * unseen_mask(small_a, gain), ok_b * unseen_mask(small_b, gain))
     if small != size:
         subs = tuple(resize_flow(f, size) for f in subs)
         masks = tuple(F.interpolate(m, size=size, mode="bilinear", align_corners=False)
