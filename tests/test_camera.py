@@ -182,3 +182,16 @@ def test_clip_consistency_drops_brighter_candidates_where_they_must_be_clipped()
     assert torch.equal(bright[:2], torch.ones(2))  # 0.4 and 0.8 after the gain: inside its range
     assert float(bright[2]) < 0.5 and float(bright[3]) == 0.0  # 1.6, 4.0: beyond its clip
     assert torch.equal(dark, torch.ones(4))
+
+
+def test_clipped_floor_keeps_a_merge_at_least_at_a_clipped_references_value():
+    from hdrnet.photometry import clipped_floor
+
+    # reference at EV -2: a channel at its clip (linear 1) proves at least 4 in EV-0 units
+    ref = torch.tensor([[0.3, 1.0, 0.995], [1.0, 0.98, 0.2], [0.5, 0.5, 1.0]]).view(1, 3, 1, 3)
+    hdr = torch.full((1, 3, 1, 3), 2.0)
+    got = clipped_floor(hdr, ref, torch.tensor([-2.0]))
+    want = torch.tensor([[2.0, 4.0, 3.98], [4.0, 2.0, 2.0], [2.0, 2.0, 4.0]]).view(1, 3, 1, 3)
+    torch.testing.assert_close(got, want)  # channel by channel; 0.98 is not clipped
+    brighter = torch.full_like(hdr, 5.0)  # a merge above the floor stays as it is
+    assert torch.equal(clipped_floor(brighter, ref, torch.tensor([-2.0])), brighter)

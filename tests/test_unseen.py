@@ -157,3 +157,18 @@ def test_linear_term_counts_highlight_errors() -> None:
     off, on = HDRLoss(hdr_linear=0.0)(out, batch, net), HDRLoss(hdr_linear=1.0)(out, batch, net)
     assert "hdr_linear" not in off and float(on["hdr_linear"]) > 0
     torch.testing.assert_close(on["loss"] - off["loss"], on["hdr_linear"])
+
+
+def test_a_clipped_reference_bounds_the_merge_from_below() -> None:
+    # the reference (EV +1) is clipped on its right half: whatever the heads do, the HDR there
+    # is at least its clip in EV-0 units, 2^-1
+    torch.manual_seed(0)
+    net = HDRNet(2).eval()
+    s = SyntheticHDRVideoDataset(1, size=64, exposures=(-2.0, 1.0), seed=5, phase=1)[0]
+    ldr, lin = s["ldr"].clone(), s["lin"].clone()
+    assert float(s["ev"][1]) == 1.0
+    ldr[1, :, :, 32:], lin[1, :, :, 32:] = 1.0, 1.0
+    with torch.no_grad():
+        net.merge.net.out.bias[:4] = torch.tensor([0.0, 9.0, 9.0, 9.0])  # heads that favour
+        hdr = net(Frames(ldr[None], lin[None], s["ev"][None]))["hdr"][0]  # the dark warps
+    assert float(hdr[..., 32:].min()) >= 0.5 - 1e-6

@@ -25,7 +25,7 @@ from hdrnet.models.layers import crop_to, downsample, pad_to_multiple
 from hdrnet.models.occlusion import fill_occlusions, warp_with_mask
 from hdrnet.models.unseen import NEIGHBOUR_SEARCH_ROUNDS, fill_unseen, unseen_fields
 from hdrnet.models.warp import resize_flow
-from hdrnet.photometry import CANONICAL, clip_consistency, hat_weight, match_gains
+from hdrnet.photometry import CANONICAL, clip_consistency, clipped_floor, hat_weight, match_gains
 
 __all__ = ["HDRNet", "CANONICAL", "group_offsets", "Frames", "Flows", "Scales", "Ablation"]
 
@@ -451,7 +451,8 @@ class HDRNet(nn.Module):
         ``learned=False`` merges with the prior alone (a hat-weighted merge); ``scale`` is the
         head's resolution divisor (default its own). ``linear``: the warps' linear values
         (B, k, 3, H, W) each, whose codes ``code_a``, ``code_b`` are; given, the candidates'
-        HDR comes from them instead of decoding the codes again.
+        HDR comes from them instead of decoding the codes again. The result is never below a
+        clipped reference's own value (:func:`hdrnet.photometry.clipped_floor`).
         """
         ref_code = CANONICAL.forward(ref_lin)
         # candidates kept as lists of (B, 3, H, W): no (B, M, 3, H, W) stacks at full resolution
@@ -476,8 +477,8 @@ class HDRNet(nn.Module):
             torch.cat([occ_a, occ_b], 1).flatten(1, 2),
             gaps.view(*gaps.shape, 1, 1).expand(-1, -1, *ref_code.shape[-2:]),
         ]
-        return self.merge(lins, prior, feats, learned=learned, scale=scale,
-                          gains=torch.exp2(-evs))
+        hdr = self.merge(lins, prior, feats, learned=learned, scale=scale, gains=torch.exp2(-evs))
+        return clipped_floor(hdr, ref_lin, ev_ref)  # never below what a clipped reference proves
 
 
 def _per_frame(f: Tensor, m: int, b: int) -> Tensor:

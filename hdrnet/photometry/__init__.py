@@ -17,7 +17,7 @@ Modules, one job each:
 - :mod:`~hdrnet.photometry.exposure`: EVs and exposure times, noise, quantisation,
   :func:`expose`, :func:`linearize`, :func:`ldr_to_hdr`.
 - :mod:`~hdrnet.photometry.merge`: :func:`match_exposure`, :func:`hat_weight`,
-  :func:`clip_consistency`, :func:`well_exposedness`, :func:`merge_exposures`.
+  :func:`clip_consistency`, :func:`clipped_floor`, :func:`well_exposedness`, :func:`merge_exposures`.
 - :mod:`~hdrnet.photometry.tonemap`: :func:`normalize_hdr`, :func:`mu_law` and its inverse,
   :func:`tonemapped` (the two together: the metrics' domain).
 
@@ -37,6 +37,7 @@ from hdrnet.photometry.exposure import (
 )
 from hdrnet.photometry.merge import (
     clip_consistency,
+    clipped_floor,
     hat_weight,
     match_exposure,
     merge_exposures,
@@ -88,6 +89,7 @@ __all__ = [
     "well_exposedness",
     "hat_weight",
     "clip_consistency",
+    "clipped_floor",
     "merge_exposures",
     "saturation_point",
     "normalize_hdr",
