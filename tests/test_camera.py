@@ -195,3 +195,19 @@ def test_clipped_floor_keeps_a_merge_at_least_at_a_clipped_references_value():
     torch.testing.assert_close(got, want)  # channel by channel; 0.98 is not clipped
     brighter = torch.full_like(hdr, 5.0)  # a merge above the floor stays as it is
     assert torch.equal(clipped_floor(brighter, ref, torch.tensor([-2.0])), brighter)
+
+
+def test_reference_band_keeps_a_merge_near_a_well_exposed_reference():
+    from hdrnet.photometry import CANONICAL, REFERENCE_TOLERANCE, reference_band
+
+    # reference at EV +1; codes 0.5 (well exposed), 0.05 (too dark) and 1.0 (clipped)
+    codes = torch.tensor([0.5, 0.05, 1.0]).view(1, 1, 1, 3).expand(1, 3, 1, 3)
+    ref = CANONICAL.inverse(codes)
+    ev = torch.tensor([1.0])
+    ghost = ref * 0.5 * 3.0  # a merge three times what the reference measured (EV-0 = lin / 2)
+    got = reference_band(ghost, ref, ev)
+    top = CANONICAL.inverse(torch.tensor(0.5 + REFERENCE_TOLERANCE)) * 0.5
+    torch.testing.assert_close(got[..., 0], top.expand_as(got[..., 0]))  # pulled to the band
+    torch.testing.assert_close(got[..., 1:], ghost[..., 1:])  # dark and clipped: untouched
+    near = ref * 0.5 * 1.02  # within the band: unchanged
+    torch.testing.assert_close(reference_band(near, ref, ev), near)

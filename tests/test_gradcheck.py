@@ -33,6 +33,7 @@ from hdrnet.photometry import (
     clipped_floor,
     hat_weight,
     merge_exposures,
+    reference_band,
 )
 
 D64 = torch.float64
@@ -251,8 +252,10 @@ def test_untrained_hdrnet_with_zero_flow_is_the_classical_merge(ev_ref: float) -
     # must be clipped (clip_consistency)
     seen = clip_consistency(lin[:, 1], torch.tensor([[2.0 ** (ev_nb - ev_ref)]]))[:, 0]
     vis = torch.cat([torch.ones(1, 2, 1, 32, 32), (1.0 - occ[:, 0]) * seen], 1)
-    # ... and never below what the clipped reference proves (clipped_floor)
-    want = clipped_floor(_classical(codes, cand_evs, vis), lin[:, 1], evs[:, 1])
+    # ... never below what the clipped reference proves (clipped_floor), never far from a
+    # well-exposed one (reference_band)
+    want = reference_band(clipped_floor(_classical(codes, cand_evs, vis), lin[:, 1], evs[:, 1]),
+                          lin[:, 1], evs[:, 1])
     # the network takes the candidates' HDR from their linear values where it has them, the
     # classical merge decodes their codes: the canonical curve's round trip is exact to 1e-6 in
     # linear values (its offset at 0, float32 rounding), 4e-6 in EV-0 units at EV -2

@@ -25,7 +25,14 @@ from hdrnet.models.layers import crop_to, downsample, pad_to_multiple
 from hdrnet.models.occlusion import fill_occlusions, warp_with_mask
 from hdrnet.models.unseen import NEIGHBOUR_SEARCH_ROUNDS, fill_unseen, unseen_fields
 from hdrnet.models.warp import resize_flow
-from hdrnet.photometry import CANONICAL, clip_consistency, clipped_floor, hat_weight, match_gains
+from hdrnet.photometry import (
+    CANONICAL,
+    clip_consistency,
+    clipped_floor,
+    hat_weight,
+    match_gains,
+    reference_band,
+)
 
 __all__ = ["HDRNet", "CANONICAL", "group_offsets", "Frames", "Flows", "Scales", "Ablation"]
 
@@ -452,7 +459,8 @@ class HDRNet(nn.Module):
         head's resolution divisor (default its own). ``linear``: the warps' linear values
         (B, k, 3, H, W) each, whose codes ``code_a``, ``code_b`` are; given, the candidates'
         HDR comes from them instead of decoding the codes again. The result is never below a
-        clipped reference's own value (:func:`hdrnet.photometry.clipped_floor`).
+        clipped reference's own value (:func:`hdrnet.photometry.clipped_floor`) and stays
+        within a few code values of a well-exposed one (:func:`~hdrnet.photometry.reference_band`).
         """
         ref_code = CANONICAL.forward(ref_lin)
         # candidates kept as lists of (B, 3, H, W): no (B, M, 3, H, W) stacks at full resolution
@@ -478,7 +486,8 @@ class HDRNet(nn.Module):
             gaps.view(*gaps.shape, 1, 1).expand(-1, -1, *ref_code.shape[-2:]),
         ]
         hdr = self.merge(lins, prior, feats, learned=learned, scale=scale, gains=torch.exp2(-evs))
-        return clipped_floor(hdr, ref_lin, ev_ref)  # never below what a clipped reference proves
+        # never below what a clipped reference proves, never far from a well-exposed one
+        return reference_band(clipped_floor(hdr, ref_lin, ev_ref), ref_lin, ev_ref)
 
 
 def _per_frame(f: Tensor, m: int, b: int) -> Tensor:

@@ -17,7 +17,8 @@ Modules, one job each:
 - :mod:`~hdrnet.photometry.exposure`: EVs and exposure times, noise, quantisation,
   :func:`expose`, :func:`linearize`, :func:`ldr_to_hdr`.
 - :mod:`~hdrnet.photometry.merge`: :func:`match_exposure`, :func:`hat_weight`,
-  :func:`clip_consistency`, :func:`clipped_floor`, :func:`well_exposedness`, :func:`merge_exposures`.
+  :func:`clip_consistency`, :func:`clipped_floor`, :func:`reference_band`,
+  :func:`well_exposedness`, :func:`merge_exposures`.
 - :mod:`~hdrnet.photometry.tonemap`: :func:`normalize_hdr`, :func:`mu_law` and its inverse,
   :func:`tonemapped` (the two together: the metrics' domain).
 
@@ -36,11 +37,13 @@ from hdrnet.photometry.exposure import (
     quantize,
 )
 from hdrnet.photometry.merge import (
+    REFERENCE_TOLERANCE,
     clip_consistency,
     clipped_floor,
     hat_weight,
     match_exposure,
     merge_exposures,
+    reference_band,
     well_exposedness,
 )
 from hdrnet.photometry.response_spec import get_response, load_response_table
@@ -90,6 +93,8 @@ __all__ = [
     "hat_weight",
     "clip_consistency",
     "clipped_floor",
+    "reference_band",
+    "REFERENCE_TOLERANCE",
     "merge_exposures",
     "saturation_point",
     "normalize_hdr",

@@ -10,7 +10,7 @@ from torch import Tensor
 
 from hdrnet.photometry.exposure import ev_tensor, ldr_to_hdr
 from hdrnet.photometry.response_spec import get_response
-from hdrnet.photometry.responses import _EPS, Response
+from hdrnet.photometry.responses import _EPS, CANONICAL, Response
 
 
 def match_exposure(
@@ -94,6 +94,36 @@ def clipped_floor(hdr: Tensor, ref_lin: Tensor, ev_ref: Tensor,
     """
     floor = ref_lin * torch.exp2(-ev_ref).view(-1, 1, 1, 1)
     return torch.where(ref_lin >= level, torch.maximum(hdr, floor), hdr)
+
+
+#: the reference band (:func:`reference_band`): a merge stays within this many canonical code
+#: values of a well-exposed reference (codes in REFERENCE_CODES). 12 photo windows at 256², 2
+#: exposures, PSNR-T / PSNR-L slow, fast: no band 31.19 / 37.07, 29.97 / 32.84 dB; 0.02 31.29 /
+#: 37.40, 30.17 / 33.11; 0.03 31.29 / 37.39, 30.16 / 33.09; 0.05 31.27 / 37.37, 30.14 / 33.06
+REFERENCE_TOLERANCE = 0.03
+REFERENCE_CODES = (0.15, 0.95)
+
+
+def reference_band(hdr: Tensor, ref_lin: Tensor, ev_ref: Tensor,
+                   tolerance: float = REFERENCE_TOLERANCE,
+                   codes: tuple[float, float] = REFERENCE_CODES) -> Tensor:
+    """``hdr`` clamped, channel by channel, to within ``tolerance`` canonical code values of the
+    reference wherever the reference is well exposed (its code inside ``codes``). There the
+    reference alone measures the radiance to within its noise, a few code values of an 8-bit
+    camera, so a merge that strays further has taken a misaligned or badly reconstructed
+    candidate (a ghost); the band leaves room for the merge's averaging of noise, and does not
+    touch the reference's dark and clipped ranges, where the other exposures know more.
+
+    Args:
+        hdr: (B, 3, H, W) merged HDR (EV-0 units).
+        ref_lin: (B, 3, H, W) the reference's linear values; ev_ref: (B,) its EV.
+    """
+    code = CANONICAL.forward(ref_lin.clamp(0.0, 1.0))
+    to_hdr = torch.exp2(-ev_ref).view(-1, 1, 1, 1)
+    low = CANONICAL.inverse((code - tolerance).clamp_min(0.0)) * to_hdr
+    high = CANONICAL.inverse((code + tolerance).clamp_max(1.0)) * to_hdr
+    inside = (code >= codes[0]) & (code <= codes[1])
+    return torch.where(inside, torch.minimum(torch.maximum(hdr, low), high), hdr)
 
 
 def merge_exposures(
