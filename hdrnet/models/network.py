@@ -487,7 +487,8 @@ class HDRNet(nn.Module):
         ]
         hdr = self.merge(lins, prior, feats, learned=learned, scale=scale, gains=torch.exp2(-evs))
         # never below what a clipped reference proves, never far from a well-exposed one
-        return reference_band(clipped_floor(hdr, ref_lin, ev_ref), ref_lin, ev_ref)
+        return reference_band(clipped_floor(hdr, ref_lin, ev_ref), ref_lin, ev_ref,
+                              ref_code=ref_code)
 
 
 def _per_frame(f: Tensor, m: int, b: int) -> Tensor:

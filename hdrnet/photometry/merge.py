@@ -106,7 +106,8 @@ REFERENCE_CODES = (0.15, 0.95)
 
 def reference_band(hdr: Tensor, ref_lin: Tensor, ev_ref: Tensor,
                    tolerance: float = REFERENCE_TOLERANCE,
-                   codes: tuple[float, float] = REFERENCE_CODES) -> Tensor:
+                   codes: tuple[float, float] = REFERENCE_CODES,
+                   ref_code: Tensor | None = None) -> Tensor:
     """``hdr`` clamped, channel by channel, to within ``tolerance`` canonical code values of the
     reference wherever the reference is well exposed (its code inside ``codes``). There the
     reference alone measures the radiance to within its noise, a few code values of an 8-bit
@@ -117,8 +118,9 @@ def reference_band(hdr: Tensor, ref_lin: Tensor, ev_ref: Tensor,
     Args:
         hdr: (B, 3, H, W) merged HDR (EV-0 units).
         ref_lin: (B, 3, H, W) the reference's linear values; ev_ref: (B,) its EV.
+        ref_code: ``CANONICAL.forward(ref_lin)`` if the caller has it already.
     """
-    code = CANONICAL.forward(ref_lin.clamp(0.0, 1.0))
+    code = CANONICAL.forward(ref_lin) if ref_code is None else ref_code
     to_hdr = torch.exp2(-ev_ref).view(-1, 1, 1, 1)
     low = CANONICAL.inverse((code - tolerance).clamp_min(0.0)) * to_hdr
     high = CANONICAL.inverse((code + tolerance).clamp_max(1.0)) * to_hdr
