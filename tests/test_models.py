@@ -246,25 +246,34 @@ def test_a_configured_off_part_stays_off():
     torch.testing.assert_close(a, c, rtol=0, atol=0)
 
 
-def test_given_flows_equal_the_computed_ones():
+@pytest.mark.parametrize("k", [2, 3])
+def test_given_flows_equal_the_computed_ones(k):
     """forward(frames, flows) with the flows forward computes itself gives its output: the
-    streaming reconstructor's path and the batch path are one graph."""
-    net = HDRNet(**TINY)
+    streaming reconstructor's path and the batch path are one graph (the reference is the
+    bright exposure here, so the unseen fill runs)."""
+    net = HDRNet(num_exposures=k, **TINY)
     for p in net.parameters():
         torch.nn.init.normal_(p, std=0.05)
-    frames = Frames.of(_batch())
+    frames = Frames.of(_batch(k))
     with torch.no_grad():
         flows, _ = net.window_flows(frames)
         own = net(frames)
         given = net(frames, flows)
-        # per-frame tuples, as the stream passes them, give the same result
-        per_frame = Frames(tuple(frames.ldr.unbind(1)), tuple(frames.lin.unbind(1)), frames.ev)
-        split = Flows(tuple(flows.ref_to.unbind(1)), tuple(flows.to_ref.unbind(1)),
-                      flows.between)
+        # per-frame tuples, as the stream passes them, give the same result; without the
+        # intermediate results nothing is stacked, and the caller's tensors stay as they were
+        per_frame = Frames(tuple(x.clone() for x in frames.ldr.unbind(1)),
+                           tuple(x.clone() for x in frames.lin.unbind(1)), frames.ev)
+        split = Flows(tuple(x.clone() for x in flows.ref_to.unbind(1)),
+                      tuple(x.clone() for x in flows.to_ref.unbind(1)), flows.between)
         tupled = net(per_frame, split)["hdr"]
+        streamed = net(per_frame, split, intermediates=False)["hdr"]
     for key in ("hdr", "missing", "flow_ref_to"):
         torch.testing.assert_close(own[key], given[key], rtol=0, atol=0)
     torch.testing.assert_close(own["hdr"], tupled, rtol=0, atol=0)
+    torch.testing.assert_close(own["hdr"], streamed, rtol=0, atol=0)
+    for mine, theirs in ((per_frame.lin, frames.lin), (split.ref_to, flows.ref_to),
+                         (split.to_ref, flows.to_ref)):
+        torch.testing.assert_close(torch.stack(mine, 1), theirs, rtol=0, atol=0)
     with pytest.raises(ValueError, match="flow_levels"):
         net(frames, flows, flow_levels=True)
 

@@ -16,9 +16,12 @@ from typing import NamedTuple, Sequence
 import torch
 from torch import Tensor
 
-__all__ = ["Frames", "Flows", "Scales", "Ablation", "Box", "stack_window"]
+__all__ = ["Frames", "Flows", "Scales", "Ablation", "Box", "stack_window", "window_frame",
+           "window_group", "window_length", "check_window", "neighbours_to_window", "MIN_SIZE"]
 
 PerFrame = Tensor | tuple[Tensor, ...]
+#: smallest frame side the graph accepts
+MIN_SIZE = 32
 #: (y0, y1, x0, x1) of a crop, in pixels
 Box = tuple[int, int, int, int]
 
@@ -35,6 +38,32 @@ def stack_window(x: PerFrame, box: Box | None = None) -> Tensor:
         y0, y1, x0, x1 = box
         x = tuple(f[..., y0:y1, x0:x1] for f in x)
     return torch.stack(list(x), 1)
+
+
+def window_frame(x: PerFrame, i: int) -> Tensor:
+    """Frame ``i`` (B, C, H, W) of a window, stacked or per frame (a view, never a copy)."""
+    return x[:, i] if torch.is_tensor(x) else x[i]
+
+
+def window_group(x: PerFrame, idx: Sequence[int]) -> Tensor:
+    """Frames ``idx`` of a window along the batch, group-major: (len(idx) * B, C, H, W). One
+    frame is returned as it is (a view of a stacked window, or the per-frame tensor itself), so
+    a 2-exposure stream copies nothing; callers must not write into the result."""
+    if len(idx) == 1:
+        return window_frame(x, idx[0])
+    return torch.cat([window_frame(x, i) for i in idx], 0)
+
+
+def window_length(x: PerFrame) -> int:
+    """N, the frames of a window, stacked or per frame."""
+    return x.shape[1] if torch.is_tensor(x) else len(x)
+
+
+def neighbours_to_window(f: Tensor, m: int, b: int) -> Tensor:
+    """[m*B, 2, H, W] neighbour-major flows -> [B, N, 2, H, W] with zero at the reference."""
+    c = m // 2
+    f = f.reshape(m, b, *f.shape[1:]).transpose(0, 1)
+    return torch.cat([f[:, :c], torch.zeros_like(f[:, :1]), f[:, c:]], 1)
 
 
 def _first(x: PerFrame) -> Tensor:
@@ -76,6 +105,22 @@ class Frames:
         linear values only, so a stream need not copy its codes into a window)."""
         ldr = stack_window(self.ldr, box) if codes and self.ldr is not None else None
         return Frames(ldr, stack_window(self.lin, box), self.ev)
+
+
+def check_window(frames: Frames, n: int, num_exposures: int) -> None:
+    """One-line ValueErrors for a stacked window that does not hold ``n`` frames of
+    ``num_exposures`` exposures."""
+    ldr, lin, ev = frames.ldr, frames.lin, frames.ev
+    if ldr.ndim != 5 or ldr.shape[1] != n or ldr.shape[2] != 3:
+        raise ValueError(f"this network takes {n} frames for {num_exposures} exposures: "
+                         f"ldr must be (B, {n}, 3, H, W), got {tuple(ldr.shape)}")
+    if lin.shape != ldr.shape:
+        raise ValueError(f"lin {tuple(lin.shape)} must match ldr {tuple(ldr.shape)}")
+    if ev.shape != ldr.shape[:2]:
+        raise ValueError(f"ev must be (B, {n}), got {tuple(ev.shape)}")
+    if min(ldr.shape[-2:]) < MIN_SIZE:
+        raise ValueError(f"frames must be at least {MIN_SIZE}x{MIN_SIZE} px, "
+                         f"got {ldr.shape[-1]}x{ldr.shape[-2]}")
 
 
 @dataclass(frozen=True)

@@ -20,7 +20,18 @@ from hdrnet.cycle import frames_per_sample, group_offsets
 from hdrnet.models.flow_net import MultiExposureFlowNet
 from hdrnet.models.heads import MergeHead, RefineHead
 from hdrnet.models.hypotheses import refine_flows, select_flows
-from hdrnet.models.inputs import Ablation, Flows, Frames, Scales
+from hdrnet.models.inputs import (
+    MIN_SIZE,
+    Ablation,
+    Flows,
+    Frames,
+    Scales,
+    check_window,
+    neighbours_to_window,
+    window_frame,
+    window_group,
+    window_length,
+)
 from hdrnet.models.layers import crop_to, downsample, pad_to_multiple
 from hdrnet.models.occlusion import fill_occlusions, warp_with_mask
 from hdrnet.models.unseen import NEIGHBOUR_SEARCH_ROUNDS, fill_unseen, unseen_fields
@@ -34,7 +45,8 @@ from hdrnet.photometry import (
     reference_band,
 )
 
-__all__ = ["HDRNet", "CANONICAL", "group_offsets", "Frames", "Flows", "Scales", "Ablation"]
+__all__ = ["HDRNet", "CANONICAL", "MIN_SIZE", "group_offsets", "Frames", "Flows", "Scales",
+           "Ablation"]
 
 #: merge prior: a tiny weight for the darker candidates, so that where every candidate is
 #: saturated the darkest one (which clips highest) wins; it falls by 2^-4 per stop brighter
@@ -43,8 +55,6 @@ DARK_TIE_SHARPNESS = 4.0
 #: run as trained, every part on
 NATIVE = Scales()
 FULL = Ablation()
-#: smallest frame side the graph accepts
-MIN_SIZE = 32
 
 
 def _config_view(key: str, doc: str | None = None) -> property:
@@ -276,8 +286,10 @@ class HDRNet(nn.Module):
 
             return {"hdr": reconstruct_tiled(self, frames, flows, tile, scales=scales,
                                              ablation=ablation)}
-        out = self.reconstruct(frames.stacked(codes=False), flows.stacked(), scales=scales,
-                               ablation=ablation, intermediates=intermediates)
+        if intermediates:  # the intermediate results are window tensors
+            frames, flows = frames.stacked(codes=False), flows.stacked()
+        out = self.reconstruct(frames, flows, scales=scales, ablation=ablation,
+                               intermediates=intermediates)
         return {**out, **levels}
 
     def window_flows(self, frames: Frames, scales: Scales = NATIVE, ablation: Ablation = FULL,
@@ -319,12 +331,12 @@ class HDRNet(nn.Module):
             # [kB, 2, H, W] x 2 -> [B, k, 2 (a->b, b->a), 2, H, W]
             between = torch.stack([ab.reshape(k, b, 2, *ldr.shape[-2:]),
                                    ba.reshape(k, b, 2, *ldr.shape[-2:])], 2).transpose(0, 1)
-        flows = Flows(_per_frame(f_src_to, m, b), _per_frame(f_to_src, m, b), between)
+        flows = Flows(neighbours_to_window(f_src_to, m, b), neighbours_to_window(f_to_src, m, b), between)
         if not levels:
             return flows, {}
         return flows, {  # rows: ref->neighbours, then neighbours->ref
-            "flow_levels_ref_to": [_per_frame(lv[: m * b], m, b) for lv in pyramid],
-            "flow_levels_to_ref": [_per_frame(lv[m * b:], m, b) for lv in pyramid],
+            "flow_levels_ref_to": [neighbours_to_window(lv[: m * b], m, b) for lv in pyramid],
+            "flow_levels_to_ref": [neighbours_to_window(lv[m * b:], m, b) for lv in pyramid],
         }
 
     def between_flows(self, lin_a: Tensor, ev_a: Tensor, ldr_a: Tensor, lin_b: Tensor,
@@ -349,23 +361,13 @@ class HDRNet(nn.Module):
 
     def check_inputs(self, frames: Frames) -> None:
         """One-line ValueErrors for a stacked window that does not fit this network."""
-        ldr, lin, ev = frames.ldr, frames.lin, frames.ev
-        n = self.frames_per_sample
-        if ldr.ndim != 5 or ldr.shape[1] != n or ldr.shape[2] != 3:
-            raise ValueError(f"this network takes {n} frames for {self.num_exposures} exposures: "
-                             f"ldr must be (B, {n}, 3, H, W), got {tuple(ldr.shape)}")
-        if lin.shape != ldr.shape:
-            raise ValueError(f"lin {tuple(lin.shape)} must match ldr {tuple(ldr.shape)}")
-        if ev.shape != ldr.shape[:2]:
-            raise ValueError(f"ev must be (B, {n}), got {tuple(ev.shape)}")
-        if min(ldr.shape[-2:]) < MIN_SIZE:
-            raise ValueError(f"frames must be at least {MIN_SIZE}x{MIN_SIZE} px, "
-                             f"got {ldr.shape[-1]}x{ldr.shape[-2]}")
+        check_window(frames, self.frames_per_sample, self.num_exposures)
 
     def reconstruct(self, frames: Frames, flows: Flows, *, scales: Scales = NATIVE,
                     ablation: Ablation = FULL, intermediates: bool = True) -> dict[str, Tensor]:
-        """Warp, fix occlusions, refine and merge a stacked window, given its flows. Reads the
-        frames' linear values and EVs only (``frames.ldr`` may be None).
+        """Warp, fix occlusions, refine and merge a window, given its flows. Reads the frames'
+        linear values and EVs only (``frames.ldr`` may be None); frames and flows stacked or
+        per frame (:mod:`hdrnet.models.inputs`; ``intermediates`` needs them stacked).
 
         Returns:
             dict: ``hdr`` (B, 3, H, W); per missing exposure d = 1..K-1: ``missing`` L
@@ -377,36 +379,40 @@ class HDRNet(nn.Module):
         """
         lin, ev = frames.lin, frames.ev
         flow_ref_to, flow_to_ref = flows.ref_to, flows.to_ref
-        b, n = lin.shape[:2]
+        n = window_length(lin)
         c = n // 2
+        ref = window_frame(lin, c)  # [B, 3, H, W]
+        b = ref.shape[0]
         k = self.num_exposures - 1
         ia, ib = self.group_frames(n)
+        grp = window_group  # [B, N, ...] -> [k*B, ...], group-major (no copy for k = 1)
 
-        def grp(x: Tensor, idx: list[int]) -> Tensor:  # [B, N, ...] -> [k*B, ...], group-major
-            return x[:, idx].transpose(0, 1).reshape(k * b, *x.shape[2:])
+        def rep(x: Tensor) -> Tensor:  # the reference once per group
+            return x if k == 1 else x.repeat(k, 1, 1, 1)
 
         fa, fb = grp(flow_ref_to, ia), grp(flow_ref_to, ib)
         fa_back, fb_back = grp(flow_to_ref, ia), grp(flow_to_ref, ib)
         ev_ref = ev[:, c]
-        ev_k = grp(ev, ia)  # [kB]
+        ev_k = ev[:, ia].transpose(0, 1).reshape(k * b)  # [kB]
         # only darker neighbours see what the clipped reference cannot; brighter ones clip in
         # the same places, so their flow is no better there (and nothing is filled)
         darker = ev_k < ev_ref.repeat(k)  # [kB]
         if flows.between is not None and self.fills_unseen(ablation) and bool(darker.any()):
-            between = flows.between.transpose(0, 1).reshape(k * b, 2, 2, *lin.shape[-2:])
-            frac = torch.tensor([(c - i) / self.num_exposures for i in ia], dtype=lin.dtype,
-                                device=lin.device).repeat_interleave(b)  # d / K per row
+            between = flows.between.transpose(0, 1).reshape(k * b, 2, 2, *ref.shape[-2:])
+            frac = torch.tensor([(c - i) / self.num_exposures for i in ia], dtype=ref.dtype,
+                                device=ref.device).repeat_interleave(b)  # d / K per row
             gain = torch.exp2((ev_ref.repeat(k) - ev_k).clamp_min(0.0))  # a, b matched to ref
             subs, (m_ref, m_a, m_b) = unseen_fields(
-                lin[:, c].repeat(k, 1, 1, 1), grp(lin, ia), grp(lin, ib), between, frac, darker,
+                rep(ref), grp(lin, ia), grp(lin, ib), between, frac, darker,
                 gain, scale=self.flow_scale * scales.flow, own=(fa, fb))
             fa, fb = fill_unseen(fa, subs[0], m_ref), fill_unseen(fb, subs[1], m_ref)
             fa_back, fb_back = fill_unseen(fa_back, subs[2], m_a), fill_unseen(fb_back, subs[3], m_b)
-            flow_ref_to, flow_to_ref = flow_ref_to.clone(), flow_to_ref.clone()
-            for g, (i, j) in enumerate(zip(ia, ib)):
-                rows = slice(g * b, (g + 1) * b)
-                flow_ref_to[:, i], flow_ref_to[:, j] = fa[rows], fb[rows]
-                flow_to_ref[:, i], flow_to_ref[:, j] = fa_back[rows], fb_back[rows]
+            if intermediates:  # the filled flows, for the caller (window tensors)
+                flow_ref_to, flow_to_ref = flow_ref_to.clone(), flow_to_ref.clone()
+                for g, (i, j) in enumerate(zip(ia, ib)):
+                    rows = slice(g * b, (g + 1) * b)
+                    flow_ref_to[:, i], flow_ref_to[:, j] = fa[rows], fb[rows]
+                    flow_to_ref[:, i], flow_to_ref[:, j] = fa_back[rows], fb_back[rows]
         # the neighbours' linear values (the missing exposure) warped onto the reference, and
         # their occlusion masks [kB, 1, H, W], made on the flows' own grid
         grid = self.flow_scale * scales.flow
@@ -416,7 +422,7 @@ class HDRNet(nn.Module):
             warp_a, warp_b = fill_occlusions(warp_a, warp_b, occ_a, occ_b)
         else:
             occ_a, occ_b = torch.zeros_like(occ_a), torch.zeros_like(occ_b)
-        ref_lin = lin[:, c].repeat(k, 1, 1, 1)
+        ref_lin = rep(ref)
         gain = torch.exp2(ev_k - ev_ref.repeat(k)).view(-1, 1, 1, 1)
         ref_matched = CANONICAL.forward((ref_lin * gain).clamp(0.0, 1.0))
         code_a, code_b = CANONICAL.forward(warp_a), CANONICAL.forward(warp_b)
@@ -430,7 +436,7 @@ class HDRNet(nn.Module):
         def per_group(x: Tensor) -> Tensor:  # [kB, ...] -> [B, k, ...]
             return x.reshape(k, b, *x.shape[1:]).transpose(0, 1)
 
-        hdr = self.merge_candidates(lin[:, c], ev_ref, per_group(missing), per_group(code_a),
+        hdr = self.merge_candidates(ref, ev_ref, per_group(missing), per_group(code_a),
                                     per_group(code_b), per_group(occ_a), per_group(occ_b),
                                     per_group(ev_k), learned=ablation.learned_merge,
                                     scale=self.merge.scale * scales.heads,
@@ -490,9 +496,3 @@ class HDRNet(nn.Module):
         return reference_band(clipped_floor(hdr, ref_lin, ev_ref), ref_lin, ev_ref,
                               ref_code=ref_code)
 
-
-def _per_frame(f: Tensor, m: int, b: int) -> Tensor:
-    """[m*B, 2, H, W] neighbour-major flows -> [B, N, 2, H, W] with zero at the reference."""
-    c = m // 2
-    f = f.reshape(m, b, *f.shape[1:]).transpose(0, 1)
-    return torch.cat([f[:, :c], torch.zeros_like(f[:, :1]), f[:, c:]], 1)
