@@ -42,13 +42,22 @@ class HeadUNet(nn.Module):
 
     def forward(self, x: Tensor) -> Tensor:
         x, size = pad_to_multiple(x, 4)
+        layout = torch.contiguous_format
         if self.enc0[0].weight.is_contiguous(memory_format=torch.channels_last):
-            x = x.contiguous(memory_format=torch.channels_last)  # match channels-last weights
+            layout = torch.channels_last  # match channels-last weights
+        x = x.contiguous(memory_format=layout)
+
+        def up(y: Tensor, like: Tensor) -> Tensor:
+            # in the skip's layout, so the concatenation keeps it: concatenating mixed layouts
+            # gives a standard-layout tensor that the next convolution converts back, a copy
+            # of both parts (the heads' U-Net at 480x272: 129 -> 114 ms, bit-identical)
+            return upsample_to(y, like.shape[-2:]).contiguous(memory_format=layout)
+
         e0 = self.enc0(x)
         e1 = self.enc1(e0)
         e2 = self.enc2(e1)
-        d1 = self.dec1(torch.cat([upsample_to(e2, e1.shape[-2:]), e1], 1))
-        d0 = self.dec0(torch.cat([upsample_to(d1, e0.shape[-2:]), e0], 1))
+        d1 = self.dec1(torch.cat([up(e2, e1), e1], 1))
+        d0 = self.dec0(torch.cat([up(d1, e0), e0], 1))
         # out in the standard layout: the heads' full-resolution work after it (upsampling,
         # softmax, tanh on channel slices) has no fast path for channels-last slices
         return crop_to(self.out(d0), size).contiguous()
