@@ -11,6 +11,7 @@ from hdrnet.models.hypotheses import (
     _box_many,
     densify,
     match_error,
+    propagate,
     refine_flows,
     select_flows,
 )
@@ -205,13 +206,15 @@ def test_refine_flows_without_densification_is_the_plain_search() -> None:
 def test_each_coarse_search_level_reaches_further(shift: float, size: int, levels: int) -> None:
     """From a zero start, a shift beyond what the search finds with one level less (its first
     rounds see no better shift nearby: 8 px on the grid itself, 7 px on the grid halved) is
-    found with one more (4 px on the grid halved, 3.5 px on the grid quartered)."""
+    found with one more (4 px on the grid halved, 3.5 px on the grid quartered). Without
+    propagation, which spreads what a few pixels near the edges find (the level's reach alone
+    is tested)."""
     imgs = _shifted_pair(shift, size=size)
     true = torch.cat([_uniform(shift, 1, size), _uniform(-shift, 1, size)])
     start = torch.zeros(2, 2, size, size)
     inner = (..., slice(size // 4, -(size // 4)), slice(size // 4, -(size // 4)))
-    fewer = refine_flows(imgs, start, levels=levels - 1)
-    more = refine_flows(imgs, start, levels=levels)
+    fewer = refine_flows(imgs, start, levels=levels - 1, steps=())
+    more = refine_flows(imgs, start, levels=levels, steps=())
     assert float((fewer - true)[inner].norm(dim=1).mean()) > 4.0
     assert float((more - true)[inner].norm(dim=1).mean()) < 0.2
 
@@ -238,3 +241,50 @@ def test_densify_stays_within_the_flows_it_averages() -> None:
     flow = torch.randn(2, 2, 136, 240, generator=g) * 50
     out = densify(flow, confidence)
     assert float(out.abs().max()) <= float(flow.abs().max()) + 1e-3
+
+
+def test_propagation_spreads_a_matching_flow_into_a_region_the_search_missed() -> None:
+    """The true flow on the left half, a wrong one (far beyond any search round) on the right:
+    each step hands the pixels one step right of the true region its flow, since it matches
+    better there, so after steps 16, 8, 4, 2 the true flow reaches 30 px into the wrong half;
+    pixels left of it keep theirs (nothing to their right matches better)."""
+    imgs = _pair(6)
+    a, b = imgs[:1], imgs[1:]
+    true = _uniform(-6.0, 1, 64)
+    flow = true.clone()
+    flow[..., 32:] = 9.0
+    out = propagate(a, b, flow, steps=(16, 8, 4, 2))
+    rows = slice(12, -12)
+    assert torch.equal(out[..., rows, :60], true[..., rows, :60])
+    assert not torch.equal(out[..., rows, 60:], true[..., rows, 60:])
+    # a single step of 4 reaches 4 px: the columns beyond keep the wrong flow
+    one = propagate(a, b, flow, steps=(4,))
+    assert torch.equal(one[..., rows, :36], true[..., rows, :36])
+    assert torch.equal(one[..., rows, 36:], flow[..., rows, 36:])
+
+
+def test_propagation_keeps_the_flow_where_nothing_matches_better() -> None:
+    flat = torch.full((1, 3, 40, 40), 0.5)  # every flow matches as well: ties keep the own
+    g = torch.Generator().manual_seed(1)
+    flow = torch.randn(1, 2, 40, 40, generator=g)
+    assert torch.equal(propagate(flat, flat, flow), flow)
+    # and steps as long as the grid are left out, not padded past it
+    small = torch.rand(1, 3, 12, 12, generator=g)
+    assert propagate(small, small, torch.zeros(1, 2, 12, 12), steps=(16, 2)).shape == (1, 2, 12, 12)
+
+
+def test_refine_flows_without_propagation_is_the_search_before_it() -> None:
+    g = torch.Generator().manual_seed(4)
+    imgs = torch.rand(2, 3, 64, 64, generator=g)
+    start = torch.randn(2, 2, 64, 64, generator=g) * 3
+    on, off = refine_flows(imgs, start), refine_flows(imgs, start, steps=())
+    assert not torch.equal(on, off)
+    # the network's ablation switches the same thing
+    net = tiny_net()
+    lin = imgs[:, None]
+    ev = torch.tensor([[-2.0], [1.0]])
+    with torch.no_grad():
+        full = net.pair_flows(lin[0], ev[0], lin[0], lin[1], ev[1], lin[1])[0]
+        ablated = net.pair_flows(lin[0], ev[0], lin[0], lin[1], ev[1], lin[1],
+                                 ablation=Ablation(propagation=False))[0]
+    assert not torch.equal(full, ablated)

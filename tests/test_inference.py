@@ -53,13 +53,15 @@ def test_stream_equals_batch(k):
         ev = torch.tensor([[evs[i] for i in idx]])
         batch = rec.window_batch(ldr, ev)[0]
         # the local search's per-pixel choices can flip on float rounding that differs between
-        # batch sizes, and densification spreads a flip over its box: a few values move (here
-        # a mean difference of at most 1.1e-4, at most 0.09 % of them by more than 1e-2, the
-        # largest by 0.3-0.9); flows of a wrong pair or direction move most of them (a mean
-        # of 0.1-0.3, 21-64 % by more than 1e-2)
+        # batch sizes, densification spreads a flip over its box and propagation hands it on
+        # to the pixels that take its flow: some values move (without propagation a mean
+        # difference of at most 1.1e-4 and at most 0.09 % of them by more than 1e-2; with it at
+        # most 2.7e-3 and 3.0 %, as this smooth pattern offers many nearly equal candidates);
+        # flows of a wrong pair or direction move most of them (a mean of 0.1-0.3, 21-64 % by
+        # more than 1e-2)
         diff = (streamed[n] - batch).abs()
-        assert float(diff.mean()) < 1e-3, n
-        assert float((diff > 1e-2).float().mean()) < 0.005, n
+        assert float(diff.mean()) < 1e-2, n
+        assert float((diff > 1e-2).float().mean()) < 0.08, n
 
 
 def test_stream_computes_each_flow_once(monkeypatch):

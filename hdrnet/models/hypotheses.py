@@ -27,6 +27,12 @@ curvature, over the error itself), and one more search round starts from there;
 DENSE_ITERATIONS times. All of it runs coarse to fine: first on the grid halved three times
 (SEARCH_LEVELS), each level's result starting the next, so fast motion comes
 within the rounds' reach.
+
+Block matching still fails over whole regions at fast motion, and averaging does not mend a
+region whose flows are all wrong. So the densification rounds also propagate, as DIS's and
+PatchMatch's searches do (:func:`propagate`): each pixel tries the flows found a few px away to
+its left, right, top and bottom and keeps one that matches better, so a flow found around such
+a region spreads into it without being averaged across its edges.
 """
 
 from __future__ import annotations
@@ -37,7 +43,8 @@ from torch import Tensor
 
 from hdrnet.models.warp import backward_warp, resize_flow
 
-__all__ = ["match_error", "box_difference", "select_flows", "refine_flows", "densify"]
+__all__ = ["match_error", "box_difference", "select_flows", "refine_flows", "densify",
+           "propagate"]
 
 #: half side of the box over which the matching error is averaged, in flow-input pixels
 SELECT_RADIUS = 4
@@ -78,6 +85,19 @@ SEARCH_LEVELS = 3
 SEARCH_MIN_SIDE = 32
 DENSE_RADIUS = 4
 DENSE_EPS = 0.01
+#: propagation (:func:`propagate`), as DIS's and PatchMatch's: each pixel tries the flows found
+#: this many grid px away along each axis, both ways, and keeps one that matches better; after
+#: every densification of the coarse levels and after the last one on the finest grid. Block
+#: matching fails over whole regions at fast motion; started from the true flows, the search
+#: without it lost 2 dB PSNR-T on 720p fast windows, and propagation lets the flows found
+#: around such a region spread into it without averaging across its edges. 2 exposures, photo
+#: windows, PSNR-T: 256² fast (12) without 30.16, (8, 2) after every densification 30.91,
+#: (16, 8, 4, 2) 30.98, the same on the coarse levels only and once on the finest grid 30.94;
+#: 720p fast (8) 29.49, 30.21 and 30.14 dB for the last two
+PROPAGATION_STEPS = (16, 8, 4, 2)
+#: ... and keeps it only where its error is lower by more than this (mean absolute code
+#: difference): float rounding, e.g. of warps of a flat or clipped region, is no evidence
+PROPAGATION_MARGIN = 1e-6
 
 
 def match_error(src: Tensor, dst: Tensor, flow: Tensor, radius: int = SELECT_RADIUS) -> Tensor:
@@ -244,6 +264,39 @@ def densify(flow: Tensor, confidence: Tensor, radius: int = DENSE_RADIUS) -> Ten
     return torch.where(total > 1e-9, mean, flow)
 
 
+def _shifted(flow: Tensor, dy: int, dx: int) -> Tensor:
+    """``flow`` at p + (dy, dx) for every p, edges replicated."""
+    h, w = flow.shape[-2:]
+    padded = F.pad(flow, (max(-dx, 0), max(dx, 0), max(-dy, 0), max(dy, 0)), mode="replicate")
+    return padded[..., max(dy, 0): max(dy, 0) + h, max(dx, 0): max(dx, 0) + w]
+
+
+def propagate(src: Tensor, other: Tensor, flow: Tensor, steps: tuple[int, ...] = PROPAGATION_STEPS,
+              radius: int = SELECT_RADIUS) -> Tensor:
+    """Each pixel's flow replaced by the flow found ``step`` px away (left, right, up, down; for
+    each step in turn, largest first) where that one's :func:`match_error` is lower (by more
+    than :data:`PROPAGATION_MARGIN`); ties keep the pixel's own.
+
+    Args:
+        src: (B, C, h, w) the images the flows start from; other: (B, C, h, w) the images they
+            point into; flow: (B, 2, h, w).
+    """
+    b = flow.shape[0]
+    best = _search_error(src, other, flow, radius)
+    steps = [s for s in steps if s < min(flow.shape[-2:])]
+    if steps:  # the four candidates of a step are scored in one batch
+        src4, other4 = src.repeat(4, 1, 1, 1), other.repeat(4, 1, 1, 1)
+    for step in steps:
+        offsets = ((0, step), (0, -step), (step, 0), (-step, 0))
+        cands = torch.cat([_shifted(flow, dy, dx) for dy, dx in offsets], 0)
+        errs = _search_error(src4, other4, cands, radius)
+        for j in range(len(offsets)):
+            e, cand = errs[j * b: (j + 1) * b], cands[j * b: (j + 1) * b]
+            better = e < best - PROPAGATION_MARGIN  # ties keep the flow the pixel has
+            flow, best = torch.where(better, cand, flow), torch.minimum(e, best)
+    return flow
+
+
 def _search_round(src: Tensor, other: Tensor, flow: Tensor, search: int, radius: int
                   ) -> tuple[Tensor, Tensor]:
     """One round of the local search: the best shift of ``flow`` where it matches better,
@@ -255,46 +308,52 @@ def _search_round(src: Tensor, other: Tensor, flow: Tensor, search: int, radius:
 
 def refine_flows(imgs: Tensor, flow: Tensor, search: int = SEARCH_RADIUS,
                  rounds: int = SEARCH_ROUNDS, radius: int = SELECT_RADIUS,
-                 dense: int = DENSE_ITERATIONS, levels: int = SEARCH_LEVELS) -> Tensor:
+                 dense: int = DENSE_ITERATIONS, levels: int = SEARCH_LEVELS,
+                 steps: tuple[int, ...] = PROPAGATION_STEPS) -> Tensor:
     """The local search: rounds of block matching around ``flow``, each keeping the shifted
     flow only where it matches better (as :func:`select_flows`: ties keep the old), then
-    ``dense`` rounds of :func:`densify` followed by one more search round; coarse to fine over
-    ``levels`` halvings of the grid first (each level's result, upsampled, starts the next), so
-    that its rounds reach twice as far per level. The shifts are constants of the graph:
-    training gradients pass through to ``flow`` unchanged.
+    ``dense`` rounds of :func:`densify` and :func:`propagate` followed by one more search
+    round (on the finest grid propagation only in the last); coarse to fine over ``levels``
+    halvings of the grid first (each level's result, upsampled, starts the next), so that its
+    rounds reach twice as far per level. The shifts are constants of the graph: training
+    gradients pass through to ``flow`` unchanged.
 
     Args:
         imgs: (2B, 3, h, w) the pair's flow inputs, as for :func:`select_flows`.
         flow: (2B, 2, h, w) on the same grid (a->b rows, then b->a).
-        search, rounds, radius, dense, levels: :data:`SEARCH_RADIUS`, :data:`SEARCH_ROUNDS`,
-            :data:`SELECT_RADIUS`, :data:`DENSE_ITERATIONS`, :data:`SEARCH_LEVELS`.
+        search, rounds, radius, dense, levels, steps: :data:`SEARCH_RADIUS`,
+            :data:`SEARCH_ROUNDS`, :data:`SELECT_RADIUS`, :data:`DENSE_ITERATIONS`,
+            :data:`SEARCH_LEVELS`, :data:`PROPAGATION_STEPS` (``()``: no propagation).
 
     Returns:
         (2B, 2, h, w) the refined flows.
     """
     start = flow.detach()
     with torch.no_grad():  # the search picks shifts; gradients reach the flow it started from
-        found = _refine_level(imgs.detach(), start, search, rounds, radius, dense, levels)
+        found = _refine_level(imgs.detach(), start, search, rounds, radius, dense, levels,
+                              tuple(steps), finest=True)
     return flow + (found - start)
 
 
 def _refine_level(src: Tensor, flow: Tensor, search: int, rounds: int, radius: int, dense: int,
-                  levels: int) -> Tensor:
+                  levels: int, steps: tuple[int, ...], finest: bool) -> Tensor:
     """:func:`refine_flows` on one grid, after its coarser levels (while the grid halves
     evenly and stays at least SEARCH_MIN_SIDE px)."""
     h, w = src.shape[-2:]
     if levels > 0 and h % 2 == 0 and w % 2 == 0 and min(h, w) >= 2 * SEARCH_MIN_SIDE:
         half = F.avg_pool2d(src, 2)
         coarse = _refine_level(half, resize_flow(flow, half.shape[-2:]), search, rounds, radius,
-                               dense, levels - 1)
+                               dense, levels - 1, steps, finest=False)
         flow = resize_flow(coarse, (h, w))
     b = src.shape[0] // 2
     other = torch.cat([src[b:], src[:b]], 0)
     found, confidence = flow, None
     for _ in range(rounds):
         found, confidence = _search_round(src, other, found, search, radius)
-    for _ in range(dense):
+    for i in range(dense):
         if confidence is not None:  # (none before the first search round)
             found = densify(found, confidence)
+        if steps and (not finest or i == dense - 1):  # the finest grid's is the costliest
+            found = propagate(src, other, found, steps, radius)
         found, confidence = _search_round(src, other, found, search, radius)
     return found

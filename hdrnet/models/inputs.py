@@ -179,6 +179,8 @@ class Ablation:
         densify: the local search ends with rounds of confidence-weighted densification
             (:func:`hdrnet.models.hypotheses.densify`), each followed by a search round.
         coarse_search: the local search runs on halved grids first (coarse to fine).
+        propagation: the densification rounds also try the flows found a few px away
+            (:func:`hdrnet.models.hypotheses.propagate`).
     """
 
     unseen_fill: bool = True
@@ -189,3 +191,4 @@ class Ablation:
     local_search: bool = True
     densify: bool = True
     coarse_search: bool = True
+    propagation: bool = True

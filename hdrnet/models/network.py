@@ -219,6 +219,7 @@ class HDRNet(nn.Module):
         if self.local_search and ablation.local_search:
             off = {**({} if ablation.densify else {"dense": 0}),
                    **({} if ablation.coarse_search else {"levels": 0}),
+                   **({} if ablation.propagation else {"steps": ()}),
                    **({} if rounds is None else {"rounds": rounds})}
             chosen = refine_flows(small, resize_flow(chosen, small.shape[-2:]), **off)
         flow = chosen if on_grid else self.flow_to_frame(chosen, size, flow_scale)
