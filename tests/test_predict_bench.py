@@ -74,3 +74,16 @@ def test_train_speed_benchmark_quick(tmp_path):
             or line.startswith("| cached")]
     assert len(rows) == 2
     assert all(float(r.split("|")[2]) > 0 for r in rows)  # windows per second
+
+
+@pytest.mark.slow
+def test_search_from_truth_runs_and_its_true_flows_reach_the_network():
+    """The diagnostic's hook hands the true flows to the graph: unsearched they are the
+    renderer's own (their end-point error is near zero, the CNN's is not)."""
+    res = _run([sys.executable, "benchmarks/search_from_truth.py", "--size", "64",
+                "--samples", "1", "--motion", "slow"], ROOT)
+    assert res.returncode == 0, res.stderr[-3000:]
+    rows = {line.split()[0]: float(line.split()[3]) for line in res.stdout.splitlines()
+            if "end-point error" in line}
+    assert set(rows) == {"cnn", "true_start", "true_flow"}
+    assert rows["true_flow"] < 0.3 < rows["cnn"]
