@@ -19,23 +19,19 @@ A search that lost nothing would score ``true_start`` as ``true_flow``.
 from __future__ import annotations
 
 import argparse
-import sys
-from pathlib import Path
 
 import numpy as np
+import quality as Q  # the benchmark's windows and seeds (this script's own folder)
 import torch
 import torch.nn.functional as F
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-import quality as Q  # noqa: E402  (the benchmark's windows and metrics)
-
-import hdrnet.models.network as network  # noqa: E402
-from hdrnet.data.datasets import SyntheticHDRVideoDataset  # noqa: E402
-from hdrnet.data.synthetic import SceneConfig  # noqa: E402
-from hdrnet.inference import auto_scale, load_model  # noqa: E402
-from hdrnet.metrics import hdr_metrics  # noqa: E402
-from hdrnet.models.inputs import Frames  # noqa: E402
-from hdrnet.models.warp import resize_flow  # noqa: E402
+import hdrnet.models.network as network
+from hdrnet.data.datasets import SyntheticHDRVideoDataset
+from hdrnet.data.synthetic import SceneConfig
+from hdrnet.inference import auto_scale, load_model
+from hdrnet.metrics import hdr_metrics
+from hdrnet.models.inputs import Frames
+from hdrnet.models.warp import resize_flow
 
 WAYS = ("cnn", "true_start", "true_flow")
 
