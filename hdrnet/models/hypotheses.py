@@ -92,8 +92,8 @@ DENSE_EPS = 0.01
 #: without it lost 2 dB PSNR-T on 720p fast windows, and propagation lets the flows found
 #: around such a region spread into it without averaging across its edges. 2 exposures, photo
 #: windows, PSNR-T: 256² fast (12) without 30.16, (8, 2) after every densification 30.91,
-#: (16, 8, 4, 2) 30.98, the same on the coarse levels only and once on the finest grid 30.94;
-#: 720p fast (8) 29.49, 30.21 and 30.14 dB for the last two
+#: (16, 8, 4, 2) 30.98, the same on the coarse levels only and once on the finest grid 30.94
+#: (30.96 with the margin below); 720p fast (8) 29.49, 30.21 and 30.14 dB for the last two
 PROPAGATION_STEPS = (16, 8, 4, 2)
 #: ... and keeps it only where its error is lower by more than this (mean absolute code
 #: difference): float rounding, e.g. of warps of a flat or clipped region, is no evidence
