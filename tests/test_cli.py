@@ -370,3 +370,29 @@ def test_video_writers_leave_no_temp_when_a_frame_fails(tmp_path):
     with pytest.raises(InputError, match="preview.mp4: cannot write the file"):
         write_preview_video([_png(tmp_path), tmp_path / "gone.png"], out / "preview.mp4")
     assert list(out.iterdir()) == []
+
+
+def test_export_without_switches_a_weightless_part_off_and_keeps_the_weights(tmp_path, capsys):
+    """``hdrnet export W.pt OUT.pt --without unseen_fill``: the same weights and metadata, that
+    part off in the configuration; an unknown part is refused and nothing is written."""
+    from conftest import TINY
+
+    from hdrnet.cli.export import main as export
+    from hdrnet.inference import load_model, save_weights
+    from hdrnet.models import HDRNet
+
+    src = save_weights(HDRNet(**TINY), tmp_path / "w.pt", {"source": "run/last.ckpt",
+                                                           "global_step": 7, "epoch": 0})
+    out = tmp_path / "off.pt"
+    assert export([str(src), str(out), "--without", "unseen_fill", "--note", "n"]) == 0
+    net, before = load_model(out), load_model(src)
+    assert not net.unseen_fill and before.unseen_fill
+    assert {**net.config, "unseen_fill": True} == before.config
+    assert all(torch.equal(v, before.state_dict()[k]) for k, v in net.state_dict().items())
+    meta = torch.load(out, weights_only=True)["meta"]
+    assert (meta["source"], meta["global_step"], meta["note"]) == ("run/last.ckpt", 7, "n")
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as exc:
+        export([str(src), str(tmp_path / "x.pt"), "--without", "refinement"])
+    assert exc.value.code == 2 and "refinement is not one of" in capsys.readouterr().err
+    assert not (tmp_path / "x.pt").exists()

@@ -1,5 +1,10 @@
 """``hdrnet export CKPT OUT.pt``: turn a Lightning training checkpoint into a plain weights file
-(the format the package ships, loadable with ``weights_only=True``)."""
+(the format the package ships, loadable with ``weights_only=True``).
+
+``--without PART`` switches a part of the graph that has no weights off in the written file's
+configuration (the weights are unchanged), e.g. ``hdrnet export hdrnet/weights/hdrnet_3exp.pt
+out.pt --without unseen_fill``. CKPT may be a plain weights file; then its metadata (source,
+step) carries over."""
 
 from __future__ import annotations
 
@@ -16,7 +21,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("checkpoint", help="a Lightning checkpoint of HDRVideoModule (e.g. last.ckpt)")
     p.add_argument("output", help="weights file to write (.pt)")
     p.add_argument("--note", default="", help="free text stored in the file's metadata")
+    p.add_argument("--without", default="", metavar="PARTS",
+                   help="comma-separated parts with no weights to switch off in the written "
+                   "file's configuration: " + ", ".join(WEIGHTLESS_PARTS))
     args = p.parse_args(argv)
+    parts = [part.strip() for part in args.without.split(",") if part.strip()]
+    unknown = [part for part in parts if part not in WEIGHTLESS_PARTS]
+    if unknown:
+        p.error(f"--without: {', '.join(unknown)} is not one of {', '.join(WEIGHTLESS_PARTS)}")
     from pathlib import Path
 
     from hdrnet import __version__
@@ -31,6 +43,11 @@ def main(argv: list[str] | None = None) -> int:
         meta = {"source": str(args.checkpoint), "global_step": _count(ckpt, "global_step"),
                 "epoch": _count(ckpt, "epoch"), "hdrnet_version": __version__,
                 "note": args.note}
+        old = ckpt.get("meta") if isinstance(ckpt, dict) else None
+        if isinstance(old, dict):  # a plain weights file: where its weights came from
+            meta.update({k: old[k] for k in ("source", "global_step", "epoch") if k in old})
+        if parts:
+            net = _without(net, parts)
         path = save_weights(net, args.output, meta)  # atomic
     except (CheckpointError, InputError) as exc:
         print(f"hdrnet export: error: {one_line(exc)}", file=sys.stderr)
@@ -38,6 +55,19 @@ def main(argv: list[str] | None = None) -> int:
     size = path.stat().st_size / 1e6
     print(f"wrote {path} ({size:.1f} MB, step {meta['global_step']})")
     return 0
+
+
+#: configuration switches of parts with no weights: a file with one off runs the same weights
+WEIGHTLESS_PARTS = ("unseen_fill", "coarse_hypothesis", "local_search", "occlusion_fixing")
+
+
+def _without(net, parts: list[str]):
+    """The same weights in a network whose configuration has ``parts`` off."""
+    from hdrnet.models import HDRNet
+
+    off = HDRNet(**{**net.config, **{part: False for part in parts}})
+    off.load_state_dict(net.state_dict())
+    return off.eval()
 
 
 def _count(ckpt: object, key: str) -> int:

@@ -29,6 +29,12 @@ onto the reference by the right pair of flows, they agree with each other, clipp
 not. So the reference's fill is kept only where its substitute flows make them agree at least as
 well as its own flows do (:func:`pair_agreement`).
 
+What that test cannot see is an error that moves both substitutes alike: on a curved or
+accelerating path the reference lies off the straight line between a and b, yet a and b warped
+by the constant-velocity flows still agree. Over three frames (K = 3) that error won: since the
+search propagates flows into clipped regions, the shipped 3-exposure model scores better on
+every benchmark row with the fill off (README, "The 3-exposure model without the unseen fill").
+
 Masks are soft and computed from the linear values the flow CNN's inputs come from, so nothing
 here has weights, and the whole step stays differentiable.
 """
