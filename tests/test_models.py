@@ -10,7 +10,14 @@ from hdrnet.losses import HDRLoss
 from hdrnet.models import HDRNet, backward_warp, correlation, occlusion_mask, resize_flow
 from hdrnet.models.inputs import Ablation, Flows, Frames, Scales
 from hdrnet.models.layers import upsample_to
-from hdrnet.models.occlusion import fb_inconsistency, fill_occlusions, out_of_frame, warp_with_mask
+from hdrnet.models.occlusion import (
+    BRIGHTER_TOLERANCE,
+    fb_inconsistency,
+    fb_tolerance,
+    fill_occlusions,
+    out_of_frame,
+    warp_with_mask,
+)
 
 
 def _window(k: int, b: int = 2, h: int = 45, w: int = 70, seed: int = 0):
@@ -166,6 +173,32 @@ def test_the_grid_out_of_frame_test_finds_the_frame_edge_of_any_size(size):
         _, occ_full = warp_with_mask(img, full, -full)
     assert torch.equal(occ > 0.5, occ_full > 0.5)
     assert (occ[0, 0, :, -2:] > 0.5).all() and (occ[0, 0, :-4, :-4] < 0.1).all()
+
+
+def test_a_brighter_neighbours_test_tolerates_flow_noise_not_occlusions():
+    """The consistency test for a reference's brighter neighbours (:func:`fb_tolerance`) lets a
+    1.5-px round-trip error of a noisy flow pass, which the strict test flags, and still finds
+    a disocclusion; per row of a batch, at full resolution and on the flow grid alike."""
+    fa, fb = _moving_square(4)
+    tol = fb_tolerance(torch.tensor([True, False]))  # darker, brighter neighbours
+    assert tol.flatten().tolist() == [1.0, BRIGHTER_TOLERANCE]
+    img = torch.rand(2, 3, *fa.shape[-2:], generator=torch.Generator().manual_seed(0))
+    for s in (1, 4):  # flows made on a grid of 1/s and upsampled (s px of motion per grid px)
+        noisy = fb.clone()
+        noisy[:, 0, :, 26:38] += 1.5 / s  # a region whose backward flow is 1.5 px off
+        size = (fa.shape[-2] * s, fa.shape[-1] * s)
+        ab, ba = (resize_flow(f, size).repeat(2, 1, 1, 1) for f in (fa, noisy))
+        with torch.no_grad():
+            _, occ = warp_with_mask(F.interpolate(img, size=size), ab, ba, scale=s, tolerance=tol)
+        strict, loose = occ[0, 0], occ[1, 0]
+        x = slice(26 * s + s, 38 * s - s)  # the noisy region, away from its edges
+        assert (strict[:, x] > 0.9).all() and (loose[:, x] < 0.1).all(), s
+        rows, cols = slice(8 * s + s, 24 * s - s), slice(20 * s + 1, 24 * s - 1)
+        assert (loose[rows, cols] > 0.9).all(), s  # the disocclusion, found by both
+        assert (strict[rows, cols] > 0.9).all(), s
+    # a tolerance of 1 is the strict test itself
+    assert torch.equal(occlusion_mask(fa, noisy, tolerance=torch.ones(1, 1, 1, 1)),
+                       occlusion_mask(fa, noisy))
 
 
 def test_fill_occlusions_takes_the_visible_neighbour():

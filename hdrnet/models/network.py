@@ -33,7 +33,7 @@ from hdrnet.models.inputs import (
     window_length,
 )
 from hdrnet.models.layers import crop_to, downsample, pad_to_multiple
-from hdrnet.models.occlusion import fill_occlusions, warp_with_mask
+from hdrnet.models.occlusion import fb_tolerance, fill_occlusions, warp_with_mask
 from hdrnet.models.unseen import NEIGHBOUR_SEARCH_ROUNDS, fill_unseen, unseen_fields
 from hdrnet.models.warp import resize_flow
 from hdrnet.photometry import (
@@ -415,10 +415,10 @@ class HDRNet(nn.Module):
                     flow_ref_to[:, i], flow_ref_to[:, j] = fa[rows], fb[rows]
                     flow_to_ref[:, i], flow_to_ref[:, j] = fa_back[rows], fb_back[rows]
         # the neighbours' linear values (the missing exposure) warped onto the reference, and
-        # their occlusion masks [kB, 1, H, W], made on the flows' own grid
-        grid = self.flow_scale * scales.flow
-        warp_a, occ_a = warp_with_mask(grp(lin, ia), fa, fa_back, grid)
-        warp_b, occ_b = warp_with_mask(grp(lin, ib), fb, fb_back, grid)
+        # their occlusion masks [kB, 1, H, W] on the flows' own grid (brighter ones: looser)
+        grid, tol = self.flow_scale * scales.flow, fb_tolerance(darker).to(ref.dtype)
+        warp_a, occ_a = warp_with_mask(grp(lin, ia), fa, fa_back, grid, tol)
+        warp_b, occ_b = warp_with_mask(grp(lin, ib), fb, fb_back, grid, tol)
         if self.occlusion_fixing and ablation.occlusion_fixing:
             warp_a, warp_b = fill_occlusions(warp_a, warp_b, occ_a, occ_b)
         else:

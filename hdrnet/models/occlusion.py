@@ -14,7 +14,7 @@ from hdrnet.models.layers import crop_to, pad_to_multiple, upsample_to
 from hdrnet.models.warp import backward_warp, resize_flow, sample_coords
 
 __all__ = ["fb_inconsistency", "out_of_frame", "occlusion_mask", "fill_occlusions",
-           "warp_with_mask"]
+           "warp_with_mask", "fb_tolerance"]
 
 #: forward-backward thresholds |f_ab + f_ba(p + f_ab)|^2 > α1 (|f_ab|^2 + |f_ba|^2) + α2,
 #: from Sundaram et al. (ECCV 2010), as used by UnFlow (Meister et al., AAAI 2018).
@@ -23,6 +23,14 @@ FB_ALPHA2 = 0.5
 #: softness of the consistency test, in px^2 of squared flow error: a consistent pixel
 #: (error 0, bound >= α2) scores sigmoid(-α2 / T) < 0.01
 FB_TEMPERATURE = 0.1
+#: the consistency test's α2 and softness for a reference's brighter neighbours, times these
+#: (:func:`fb_tolerance`). A brighter neighbour's warp fills a dark reference's shadows, and
+#: where its flow is flagged the refinement falls back to the reference itself, gained up and
+#: noisy; at slow motion most such flags are the flows' sub-pixel noise (12 photo windows at
+#: 256², 2 exposures, PSNR-T slow / fast: 31.42 / 30.96 dB as before, 31.50 / 30.96 with 4x,
+#: 31.56 / 30.94 with 16x; occlusion fixing off altogether 31.48 / 30.00). A darker neighbour
+#: keeps the strict test: its warp brings the highlights, where a wrong pixel costs most
+BRIGHTER_TOLERANCE = 16.0
 #: softness of the out-of-frame test, in pixels
 OOF_TEMPERATURE = 0.25
 #: a match counts as inside the frame up to this far past the outermost pixel centre, so border
@@ -71,15 +79,27 @@ def _oof_logit(flow: Tensor, temperature: float, margin: float,
     return (-(inside + margin) / temperature).unsqueeze(1)
 
 
-def occlusion_mask(flow_ab: Tensor, flow_ba: Tensor, back: Tensor | None = None) -> Tensor:
+def fb_tolerance(darker: Tensor) -> Tensor:
+    """Per row (B,) of a reference's neighbours: whether they are darker than it -> the factor
+    (B, 1, 1, 1) on the consistency test's α2 and softness (:data:`BRIGHTER_TOLERANCE` for
+    brighter neighbours, 1 for darker ones)."""
+    one = torch.ones((), dtype=torch.float32, device=darker.device)
+    return torch.where(darker, one, BRIGHTER_TOLERANCE * one).view(-1, 1, 1, 1)
+
+
+def occlusion_mask(flow_ab: Tensor, flow_ba: Tensor, back: Tensor | None = None,
+                   tolerance: Tensor | float = 1.0) -> Tensor:
     """Pixels of a with no reliable match in b: FB inconsistent or out of frame (soft union).
-    ``back`` as for :func:`fb_inconsistency`."""
-    fb = fb_inconsistency(flow_ab, flow_ba, back=back)
+    ``back`` as for :func:`fb_inconsistency`; ``tolerance`` (a number or (B, 1, 1, 1)) scales
+    the consistency test's α2 and softness (:func:`fb_tolerance`)."""
+    fb = fb_inconsistency(flow_ab, flow_ba, FB_ALPHA1, FB_ALPHA2 * tolerance,
+                          FB_TEMPERATURE * tolerance, back=back)
     oof = out_of_frame(flow_ab)
     return 1.0 - (1.0 - fb) * (1.0 - oof)
 
 
-def _grid_occlusion_mask(flow_ab: Tensor, flow_ba: Tensor, scale: int) -> Tensor:
+def _grid_occlusion_mask(flow_ab: Tensor, flow_ba: Tensor, scale: int,
+                         tolerance: Tensor | float = 1.0) -> Tensor:
     """:func:`occlusion_mask` of full-resolution flows that are smooth at 1/scale: both tests'
     logits computed there (the flows, edge-padded to a multiple of ``scale``, resized back to
     that grid; the bounds in frame pixels, and the frame's outermost pixel centres where they
@@ -92,7 +112,8 @@ def _grid_occlusion_mask(flow_ab: Tensor, flow_ba: Tensor, scale: int) -> Tensor
     # frame pixel p lies at grid position (p + 0.5) / scale - 0.5
     extent = tuple((p + 0.5) / scale - 0.5 for p in (0, size[1] - 1, 0, size[0] - 1))
     logits = torch.cat([
-        _fb_logit(ab, ba, FB_ALPHA1, FB_ALPHA2 / scale**2, FB_TEMPERATURE / scale**2, None),
+        _fb_logit(ab, ba, FB_ALPHA1, FB_ALPHA2 * tolerance / scale**2,
+                  FB_TEMPERATURE * tolerance / scale**2, None),
         _oof_logit(ab, OOF_TEMPERATURE / scale, OOF_MARGIN / scale, extent)], 1)
     keep = torch.sigmoid(crop_to(upsample_to(logits, (small[0] * scale, small[1] * scale)),
                                  size).neg_())  # 1 - mask, per test
@@ -113,8 +134,8 @@ def fill_occlusions(warp_a: Tensor, warp_b: Tensor, occ_a: Tensor, occ_b: Tensor
     return fixed_a, fixed_b
 
 
-def warp_with_mask(image: Tensor, flow_ab: Tensor, flow_ba: Tensor, scale: int = 1
-                   ) -> tuple[Tensor, Tensor]:
+def warp_with_mask(image: Tensor, flow_ab: Tensor, flow_ba: Tensor, scale: int = 1,
+                   tolerance: Tensor | float = 1.0) -> tuple[Tensor, Tensor]:
     """``image`` (frame b) warped onto a by ``flow_ab``, and the occlusion mask of ``flow_ab``.
 
     ``scale`` > 1: the flows are smooth at 1/scale of the frame (the flow CNN's grid, whence
@@ -124,11 +145,14 @@ def warp_with_mask(image: Tensor, flow_ab: Tensor, flow_ba: Tensor, scale: int =
     the same positions, so they are warped in one call (the values are those of two separate
     warps).
 
+    ``tolerance``: as for :func:`occlusion_mask`.
+
     Returns:
         (B, C, H, W) warped image, (B, 1, H, W) mask (1 = occluded).
     """
     if scale > 1:
-        return backward_warp(image, flow_ab), _grid_occlusion_mask(flow_ab, flow_ba, scale)
+        return (backward_warp(image, flow_ab),
+                _grid_occlusion_mask(flow_ab, flow_ba, scale, tolerance))
     c = image.shape[1]
     both = backward_warp(torch.cat([image, flow_ba], 1), flow_ab)
-    return both[:, :c], occlusion_mask(flow_ab, flow_ba, back=both[:, c:])
+    return both[:, :c], occlusion_mask(flow_ab, flow_ba, back=both[:, c:], tolerance=tolerance)
