@@ -10,12 +10,14 @@ from hdrnet.losses import HDRLoss
 from hdrnet.models import HDRNet, backward_warp, correlation, occlusion_mask, resize_flow
 from hdrnet.models.inputs import Ablation, Flows, Frames, Scales
 from hdrnet.models.layers import upsample_to
+from hdrnet.models.network import CANONICAL
 from hdrnet.models.occlusion import (
     BRIGHTER_TOLERANCE,
     fb_inconsistency,
     fb_tolerance,
     fill_occlusions,
     out_of_frame,
+    warp_agreement,
     warp_with_mask,
 )
 
@@ -199,6 +201,33 @@ def test_a_brighter_neighbours_test_tolerates_flow_noise_not_occlusions():
     # a tolerance of 1 is the strict test itself
     assert torch.equal(occlusion_mask(fa, noisy, tolerance=torch.ones(1, 1, 1, 1)),
                        occlusion_mask(fa, noisy))
+
+
+def test_warp_agreement_is_one_for_equal_warps_and_near_zero_for_a_ghost():
+    a = torch.rand(2, 1, 3, 5, 6, generator=torch.Generator().manual_seed(0))
+    same, ghost = warp_agreement(a, a), warp_agreement(a, (a + 0.3).clamp(max=1.3))
+    assert same.shape == (2, 1, 1, 5, 6) and torch.equal(same, torch.ones_like(same))
+    assert (ghost < 1e-6).all()
+
+
+def test_the_merge_takes_a_clipped_reference_from_the_refined_exposure_where_its_warps_disagree():
+    """A bright reference clipped everywhere: its value must come from the darker candidates.
+    Where one warped neighbour is a ghost (another radiance), neither warp is trusted and the
+    merge follows the refined exposure, instead of averaging the ghost in."""
+    net = tiny_net(2)
+    h, w = 8, 8
+    ref = torch.ones(1, 3, h, w)  # EV +1, clipped
+    code = lambda x: CANONICAL.forward(torch.full((1, 1, 3, h, w), x))  # noqa: E731
+    true, wrong = 3.0, 1.0  # radiance (EV-0 units) of the scene and of the ghost
+    occ = torch.zeros(1, 1, 1, h, w)
+    ev_ref, ev_k = torch.tensor([1.0]), torch.tensor([[-2.0]])
+    with torch.no_grad():
+        hdr = net.merge_candidates(ref, ev_ref, code(true / 4), code(true / 4), code(wrong / 4),
+                                   occ, occ, ev_k, learned=False)
+        agreed = net.merge_candidates(ref, ev_ref, code(true / 4), code(true / 4),
+                                      code(true / 4), occ, occ, ev_k, learned=False)
+    torch.testing.assert_close(agreed, torch.full_like(agreed, true), rtol=1e-3, atol=0)
+    torch.testing.assert_close(hdr, torch.full_like(hdr, true), rtol=1e-3, atol=0)
 
 
 def test_fill_occlusions_takes_the_visible_neighbour():

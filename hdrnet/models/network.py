@@ -33,7 +33,7 @@ from hdrnet.models.inputs import (
     window_length,
 )
 from hdrnet.models.layers import crop_to, downsample, pad_to_multiple
-from hdrnet.models.occlusion import fb_tolerance, fill_occlusions, warp_with_mask
+from hdrnet.models.occlusion import fb_tolerance, fill_occlusions, warp_agreement, warp_with_mask
 from hdrnet.models.unseen import NEIGHBOUR_SEARCH_ROUNDS, fill_unseen, unseen_fields
 from hdrnet.models.warp import resize_flow
 from hdrnet.photometry import (
@@ -478,7 +478,8 @@ class HDRNet(nn.Module):
         else:  # no code -> linear round trip for the values that are linear already
             lins = [ref_lin, *(CANONICAL.inverse(m) for m in missing.unbind(1)),
                     *linear[0].unbind(1), *linear[1].unbind(1)]
-        seen = clip_consistency(ref_lin, torch.exp2(ev_k - ev_ref.unsqueeze(1)))  # [B, k, 1, H, W]
+        seen = (clip_consistency(ref_lin, torch.exp2(ev_k - ev_ref.unsqueeze(1)))  # [B, k, 1, H, W]
+                * warp_agreement(code_a, code_b))  # a ghost in one warp: neither is trusted
         vis = torch.cat([torch.ones_like(occ_a[:, :1]), torch.ones_like(occ_a),
                          (1.0 - occ_a) * seen, (1.0 - occ_b) * seen], 1).squeeze(2)
         darkness = torch.exp2(-DARK_TIE_SHARPNESS * (evs - evs.amin(1, keepdim=True)))

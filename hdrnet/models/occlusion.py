@@ -14,7 +14,7 @@ from hdrnet.models.layers import crop_to, pad_to_multiple, upsample_to
 from hdrnet.models.warp import backward_warp, resize_flow, sample_coords
 
 __all__ = ["fb_inconsistency", "out_of_frame", "occlusion_mask", "fill_occlusions",
-           "warp_with_mask", "fb_tolerance"]
+           "warp_with_mask", "fb_tolerance", "warp_agreement"]
 
 #: forward-backward thresholds |f_ab + f_ba(p + f_ab)|^2 > α1 (|f_ab|^2 + |f_ba|^2) + α2,
 #: from Sundaram et al. (ECCV 2010), as used by UnFlow (Meister et al., AAAI 2018).
@@ -31,6 +31,15 @@ FB_TEMPERATURE = 0.1
 #: 31.56 / 30.94 with 16x; occlusion fixing off altogether 31.48 / 30.00). A darker neighbour
 #: keeps the strict test: its warp brings the highlights, where a wrong pixel costs most
 BRIGHTER_TOLERANCE = 16.0
+#: the merge's trust in two warped neighbours of one exposure: exp(-(d / WARP_AGREEMENT)²) of
+#: their mean absolute code difference d (:func:`warp_agreement`). Where one of them is
+#: misaligned they differ, and the merge takes that pixel from the reference and the refined
+#: exposure instead of averaging a ghost in. 12 photo windows at 256², PSNR-T / PSNR-L slow,
+#: fast: 2 exposures without 31.56 / 37.43, 30.94 / 33.83 dB; 0.1: 31.67 / 37.52, 30.98 /
+#: 33.83; 0.05: 31.73 / 37.56, 31.00 / 33.83; 0.025: 31.74 / 37.57, 30.97 / 33.83 (SSIM-T
+#: 0.885 against 0.887); 3 exposures without 36.16 / 36.33, 32.46 / 29.47; 0.05: 36.26 /
+#: 36.33, 32.48 / 29.48
+WARP_AGREEMENT = 0.05
 #: softness of the out-of-frame test, in pixels
 OOF_TEMPERATURE = 0.25
 #: a match counts as inside the frame up to this far past the outermost pixel centre, so border
@@ -132,6 +141,14 @@ def fill_occlusions(warp_a: Tensor, warp_b: Tensor, occ_a: Tensor, occ_b: Tensor
     fixed_a = warp_a + occ_a * (1.0 - occ_b) * (warp_b - warp_a)
     fixed_b = warp_b + occ_b * (1.0 - occ_a) * (warp_a - warp_b)
     return fixed_a, fixed_b
+
+
+def warp_agreement(code_a: Tensor, code_b: Tensor) -> Tensor:
+    """How far (0..1) two warped neighbours of one exposure agree, per pixel: exp(-(d / s)²)
+    of their mean absolute difference d over channels (dim -3), s = :data:`WARP_AGREEMENT`.
+    (..., C, H, W) canonical codes each -> (..., 1, H, W)."""
+    d = (code_a - code_b).abs().mean(-3, keepdim=True)
+    return torch.exp(-(d / WARP_AGREEMENT).square())
 
 
 def warp_with_mask(image: Tensor, flow_ab: Tensor, flow_ba: Tensor, scale: int = 1,
