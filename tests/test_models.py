@@ -205,7 +205,7 @@ def test_a_brighter_neighbours_test_tolerates_flow_noise_not_occlusions():
 
 def test_warp_agreement_is_one_for_equal_warps_and_near_zero_for_a_ghost():
     a = torch.rand(2, 1, 3, 5, 6, generator=torch.Generator().manual_seed(0))
-    same, ghost = warp_agreement(a, a), warp_agreement(a, (a + 0.3).clamp(max=1.3))
+    same, ghost = warp_agreement(a, a), warp_agreement(a, a + 0.3)
     assert same.shape == (2, 1, 1, 5, 6) and torch.equal(same, torch.ones_like(same))
     assert (ghost < 1e-6).all()
 

@@ -1,7 +1,7 @@
 """``hdrnet export CKPT OUT.pt``: turn a Lightning training checkpoint into a plain weights file
 (the format the package ships, loadable with ``weights_only=True``).
 
-``--without PART`` switches a part of the graph that has no weights off in the written file's
+``--without PARTS`` switches parts of the graph that have no weights off in the written file's
 configuration (the weights are unchanged), e.g. ``hdrnet export hdrnet/weights/hdrnet_3exp.pt
 out.pt --without unseen_fill``. CKPT may be a plain weights file; then its metadata (source,
 step) carries over."""
@@ -9,8 +9,12 @@ step) carries over."""
 from __future__ import annotations
 
 import sys
+from typing import TYPE_CHECKING
 
 from hdrnet.cli.parsing import CommandParser
+
+if TYPE_CHECKING:  # the CLI imports torch only when a command runs
+    from hdrnet.models import HDRNet
 
 __all__ = ["main"]
 
@@ -61,7 +65,7 @@ def main(argv: list[str] | None = None) -> int:
 WEIGHTLESS_PARTS = ("unseen_fill", "coarse_hypothesis", "local_search", "occlusion_fixing")
 
 
-def _without(net, parts: list[str]):
+def _without(net: HDRNet, parts: list[str]) -> HDRNet:
     """The same weights in a network whose configuration has ``parts`` off."""
     from hdrnet.models import HDRNet
 
