@@ -288,3 +288,24 @@ def test_refine_flows_without_propagation_is_the_search_before_it() -> None:
         ablated = net.pair_flows(lin[0], ev[0], lin[0], lin[1], ev[1], lin[1],
                                  ablation=Ablation(propagation=False))[0]
     assert not torch.equal(full, ablated)
+
+
+def test_the_finest_grids_search_one_pixel_around_what_the_coarser_ones_found(monkeypatch) -> None:
+    """Coarse to fine over four grids: the two coarsest try every shift within ±2 px, the two
+    finest within ±1 px; a search on one grid alone (its coarsest) keeps ±2."""
+    import hdrnet.models.hypotheses as hypotheses
+
+    reach: dict[int, set[int]] = {}
+    inner = hypotheses._search_round
+
+    def recording(src, other, flow, search, radius):
+        reach.setdefault(src.shape[-1], set()).add(search)
+        return inner(src, other, flow, search, radius)
+
+    monkeypatch.setattr(hypotheses, "_search_round", recording)
+    imgs = torch.rand(2, 3, 256, 256, generator=torch.Generator().manual_seed(0))
+    refine_flows(imgs, torch.zeros(2, 2, 256, 256), dense=1, steps=())
+    assert reach == {256: {1}, 128: {1}, 64: {2}, 32: {2}}
+    reach.clear()
+    refine_flows(imgs, torch.zeros(2, 2, 256, 256), dense=0, levels=0)
+    assert reach == {256: {2}}

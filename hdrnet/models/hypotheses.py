@@ -11,7 +11,8 @@ changes. The choice is made on the flow CNN's input grid, and the chosen flow is
 there to full resolution: no full-resolution work is added.
 
 The local search (:func:`refine_flows`) is block matching around the chosen flow, as classical
-flow methods end with: every integer shift within ±SEARCH_RADIUS px is scored by the same
+flow methods end with: every integer shift within ±SEARCH_RADIUS px (±FINE_SEARCH_RADIUS on the
+finest grids) is scored by the same
 box-averaged error, the best gets a sub-pixel offset from a parabola through its neighbours'
 errors, and the shifted flow replaces the old one where it matches better. The CNN's flow is
 coarse (its finest level is at half its input, then interpolated) and noisy where the
@@ -55,6 +56,15 @@ SELECT_RADIUS = 4
 #: 720p, rounds of ±1 px: (1, 1) 29.93 / 26.71, (1, 1, 1) 29.95 / 26.82 dB PSNR-T
 SEARCH_RADIUS = 2
 SEARCH_ROUNDS = 2
+#: ... except on the finest FINE_SEARCH_GRIDS grids of the coarse-to-fine search (not the
+#: coarsest one searched), where the coarser grids' result already lies within a pixel and
+#: every round tries ±FINE_SEARCH_RADIUS px: 9 shifts instead of 25, a quarter less time per
+#: search. 2 exposures, photo windows, PSNR-T (PSNR-L) slow / fast, ±2 everywhere against
+#: this: 256² (12) 31.73 (37.56) / 31.00 (33.83) and 31.73 (37.61) / 30.99 (34.01) dB; 720p
+#: (8) 30.78 (36.41) / 30.17 (31.62) and 30.80 (36.44) / 30.19 (31.63). Only the finest grid
+#: at ±1: 256² 31.73 / 30.97; all but the coarsest: 256² fast 30.90
+FINE_SEARCH_RADIUS = 1
+FINE_SEARCH_GRIDS = 2
 #: per squared pixel of shift added to a shift's error (mean absolute code difference): where
 #: every shift matches about equally (flat, clipped or noisy regions) the search keeps the flow
 #: it had. 12 photo windows at 256², 2 exposures: 1e-6 / 1e-3 / 4e-3 gave PSNR-T 30.86 / 30.96 /
@@ -323,7 +333,9 @@ def refine_flows(imgs: Tensor, flow: Tensor, search: int = SEARCH_RADIUS,
         flow: (2B, 2, h, w) on the same grid (a->b rows, then b->a).
         search, rounds, radius, dense, levels, steps: :data:`SEARCH_RADIUS`,
             :data:`SEARCH_ROUNDS`, :data:`SELECT_RADIUS`, :data:`DENSE_ITERATIONS`,
-            :data:`SEARCH_LEVELS`, :data:`PROPAGATION_STEPS` (``()``: no propagation).
+            :data:`SEARCH_LEVELS`, :data:`PROPAGATION_STEPS` (``()``: no propagation);
+            ``search`` is the reach of the coarser grids' rounds, the finest
+            :data:`FINE_SEARCH_GRIDS` reach at most :data:`FINE_SEARCH_RADIUS`.
 
     Returns:
         (2B, 2, h, w) the refined flows.
@@ -331,20 +343,24 @@ def refine_flows(imgs: Tensor, flow: Tensor, search: int = SEARCH_RADIUS,
     start = flow.detach()
     with torch.no_grad():  # the search picks shifts; gradients reach the flow it started from
         found = _refine_level(imgs.detach(), start, search, rounds, radius, dense, levels,
-                              tuple(steps), finest=True)
+                              tuple(steps), depth=0)
     return flow + (found - start)
 
 
 def _refine_level(src: Tensor, flow: Tensor, search: int, rounds: int, radius: int, dense: int,
-                  levels: int, steps: tuple[int, ...], finest: bool) -> Tensor:
-    """:func:`refine_flows` on one grid, after its coarser levels (while the grid halves
-    evenly and stays at least SEARCH_MIN_SIDE px)."""
+                  levels: int, steps: tuple[int, ...], depth: int) -> Tensor:
+    """:func:`refine_flows` on one grid, ``depth`` halvings below the finest, after its coarser
+    levels (while the grid halves evenly and stays at least SEARCH_MIN_SIDE px)."""
     h, w = src.shape[-2:]
-    if levels > 0 and h % 2 == 0 and w % 2 == 0 and min(h, w) >= 2 * SEARCH_MIN_SIDE:
+    coarsest = not (levels > 0 and h % 2 == 0 and w % 2 == 0 and min(h, w) >= 2 * SEARCH_MIN_SIDE)
+    if not coarsest:
         half = F.avg_pool2d(src, 2)
         coarse = _refine_level(half, resize_flow(flow, half.shape[-2:]), search, rounds, radius,
-                               dense, levels - 1, steps, finest=False)
+                               dense, levels - 1, steps, depth + 1)
         flow = resize_flow(coarse, (h, w))
+    if not coarsest and depth < FINE_SEARCH_GRIDS:
+        search = min(search, FINE_SEARCH_RADIUS)
+    finest = depth == 0
     b = src.shape[0] // 2
     other = torch.cat([src[b:], src[:b]], 0)
     found, confidence = flow, None
