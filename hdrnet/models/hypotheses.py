@@ -61,8 +61,9 @@ SEARCH_ROUNDS = 2
 #: every round tries ±FINE_SEARCH_RADIUS px: 9 shifts instead of 25, a quarter less time per
 #: search. 2 exposures, photo windows, PSNR-T (PSNR-L) slow / fast, ±2 everywhere against
 #: this: 256² (12) 31.73 (37.56) / 31.00 (33.83) and 31.73 (37.61) / 30.99 (34.01) dB; 720p
-#: (8) 30.78 (36.41) / 30.17 (31.62) and 30.80 (36.44) / 30.19 (31.63). Only the finest grid
-#: at ±1: 256² 31.73 / 30.97; all but the coarsest: 256² fast 30.90
+#: (8) 30.78 (36.41) / 30.17 (31.62) and 30.80 (36.39) / 30.20 (31.71); 3 exposures 256²
+#: 36.26 / 32.48 and 36.19 / 32.37, 720p 36.86 / 34.23 and 36.85 / 34.19. Only the finest
+#: grid at ±1: 256² 31.73 / 30.97; every grid but the coarsest: 256² fast 30.90
 FINE_SEARCH_RADIUS = 1
 FINE_SEARCH_GRIDS = 2
 #: per squared pixel of shift added to a shift's error (mean absolute code difference): where
