@@ -78,6 +78,25 @@ def test_network_runs_with_and_without_the_coarse_hypothesis() -> None:
     assert not torch.equal(on, off)  # random weights: the coarse CNN's flow wins somewhere
 
 
+def test_the_unseen_fills_neighbour_flow_runs_the_coarse_hypothesis_too() -> None:
+    """The flow between the two same-exposure neighbours spans twice the per-frame motion: it
+    runs the CNN at both resolutions, and the ablation switches the coarse one off there too."""
+    from hdrnet.models.unseen import NEIGHBOUR_SEARCH_ROUNDS
+
+    net = tiny_net()
+    g = torch.Generator().manual_seed(6)
+    lin = torch.rand(2, 1, 3, 64, 64, generator=g)
+    ev = torch.tensor([[-2.0], [-2.0]])
+    pair = (lin[0], ev[0], lin[0], lin[1], ev[1], lin[1])
+    with torch.no_grad():
+        on = net.between_flows(*pair)[0]
+        off = net.between_flows(*pair, ablation=Ablation(coarse_hypothesis=False))[0]
+        one_pass = net.pair_flows(*pair, ablation=Ablation(coarse_hypothesis=False, densify=False),
+                                  rounds=NEIGHBOUR_SEARCH_ROUNDS)[0]
+    assert torch.equal(off, one_pass)
+    assert not torch.equal(on, off)  # random weights: the coarse CNN's flow wins somewhere
+
+
 def test_without_the_coarse_hypothesis_the_flow_is_interpolated_once() -> None:
     """Switched off (and the local search, which works on the CNN's input grid), pair_flows
     is the flow CNN's last level resized straight to the frame, at every flow scale."""

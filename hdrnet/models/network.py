@@ -328,7 +328,7 @@ class HDRNet(nn.Module):
                 return x[:, idx].transpose(0, 1).reshape(k * b, *x.shape[2:])
             ab, ba = self.between_flows(*(grp(x, ia) for x in (lin, ev, ldr)),
                                         *(grp(x, ib) for x in (lin, ev, ldr)),
-                                        flow_scale=flow_scale)
+                                        flow_scale=flow_scale, ablation=ablation)
             # [kB, 2, H, W] x 2 -> [B, k, 2 (a->b, b->a), 2, H, W]
             between = torch.stack([ab.reshape(k, b, 2, *ldr.shape[-2:]),
                                    ba.reshape(k, b, 2, *ldr.shape[-2:])], 2).transpose(0, 1)
@@ -342,13 +342,12 @@ class HDRNet(nn.Module):
 
     def between_flows(self, lin_a: Tensor, ev_a: Tensor, ldr_a: Tensor, lin_b: Tensor,
                       ev_b: Tensor, ldr_b: Tensor, *, flow_scale: int | None = None,
-                      images: tuple[Tensor, Tensor] | None = None, on_grid: bool = False
-                      ) -> tuple[Tensor, Tensor]:
+                      images: tuple[Tensor, Tensor] | None = None, on_grid: bool = False,
+                      ablation: Ablation = FULL) -> tuple[Tensor, Tensor]:
         """Flows a->b and b->a between the two same-exposure neighbours of a missing exposure,
-        for the unseen fill: the flow CNN once, then NEIGHBOUR_SEARCH_ROUNDS of the local
-        search without densification (what each choice measured: README, "Quality
-        benchmark")."""
-        once = Ablation(coarse_hypothesis=False, densify=False)
+        for the unseen fill: the flow CNN with its coarse hypothesis (``ablation`` may switch
+        it off), then NEIGHBOUR_SEARCH_ROUNDS of the local search without densification."""
+        once = Ablation(coarse_hypothesis=ablation.coarse_hypothesis, densify=False)
         f_ab, f_ba, _ = self.pair_flows(lin_a, ev_a, ldr_a, lin_b, ev_b, ldr_b,
                                         flow_scale=flow_scale, ablation=once, images=images,
                                         on_grid=on_grid, rounds=NEIGHBOUR_SEARCH_ROUNDS)

@@ -77,6 +77,12 @@ MATCH_HI = 0.05
 #: (29.98); one round less: 1080p 1.86, 1.84 -> 1.80, 1.81 s per 2-exposure frame, mean over
 #: cycles (3 exposures 3.42, 3.48 -> 3.31, 3.36), side by side
 NEIGHBOUR_SEARCH_ROUNDS = 1
+#: (:meth:`~hdrnet.models.network.HDRNet.between_flows` runs the flow CNN with its coarse
+#: hypothesis, for the twice per-frame motion between the neighbours. Without / with it, 2
+#: exposures, PSNR-T (PSNR-L) slow / fast: 256² (12) 31.73 (37.61) / 30.99 (34.01) and 31.73
+#: (37.59) / 31.01 (34.20) dB; 720p (8) 30.80 (36.39) / 30.20 (31.71) and 30.79 (36.41) /
+#: 30.22 (31.83); 384×256 paired 32.19 (38.17) / 30.79 (32.06) and 32.19 (38.16) / 30.81
+#: (32.17). With densification as well: 256² 31.75 (37.95) / 30.84 (33.35), not kept.)
 #: the reference's fill is kept fully where its substitutes align the two neighbours at least as
 #: well as its own flows do (:func:`pair_agreement`), and not at all where they are worse by this
 #: much (box-averaged mean absolute code difference). 12 photo windows at 256², 2 exposures,
