@@ -104,6 +104,7 @@ ABLATIONS = {"no_unseen_fill": Ablation(unseen_fill=False),
              "no_densify": Ablation(densify=False),
              "no_coarse_search": Ablation(coarse_search=False),
              "no_propagation": Ablation(propagation=False),
+             "no_variational": Ablation(variational=False),
              "no_occlusion_fixing": Ablation(occlusion_fixing=False),
              "no_refinement": Ablation(refinement=False)}
 
@@ -201,6 +202,7 @@ def evaluate(args: argparse.Namespace) -> list[dict]:
         if net.coarse_hypothesis:
             methods.insert(1, "no_coarse_hypothesis")
         if net.local_search:
+            methods.insert(1, "no_variational")
             methods.insert(1, "no_propagation")
             methods.insert(1, "no_densify")
             methods.insert(1, "no_coarse_search")
@@ -270,6 +272,7 @@ LABELS = {
     "no_local_search": "hdrnet without the local flow search",
     "no_densify": "hdrnet, local search without densification",
     "no_propagation": "hdrnet, local search without propagation",
+    "no_variational": "hdrnet, local search without its variational refinement",
     "no_coarse_search": "hdrnet, local search on the flow grid only (no coarse level)",
     "cnn_only": "hdrnet, CNN-only flow input (no exposure matching)",
     "no_occlusion_fixing": "hdrnet without occlusion fixing",

@@ -204,9 +204,9 @@ def test_search_with_densification_fills_a_flat_region_from_the_texture_around_i
     flow = torch.cat([_uniform(2.0, 1, 48), _uniform(-2.0, 1, 48)])
     flow[:1, 0, 20:26, 20:26] = -3.0  # 5 px wrong, and no shift can tell inside the square
     square = (slice(0, 1), 0, slice(21, 25), slice(21, 25))
-    plain = refine_flows(imgs, flow, dense=0)
+    plain = refine_flows(imgs, flow, dense=0, variational=False)  # densification alone
     assert float((plain[square] - 2.0).abs().mean()) > 4.0
-    dense = refine_flows(imgs, flow)
+    dense = refine_flows(imgs, flow, variational=False)
     assert float((dense[square] - 2.0).abs().mean()) < 2.0
     ring = (slice(0, 1), slice(None), slice(6, 12), slice(8, 40))  # textured, right already
     torch.testing.assert_close(dense[ring], flow[ring], rtol=0.0, atol=0.05)
@@ -217,7 +217,7 @@ def test_refine_flows_without_densification_is_the_plain_search() -> None:
     start = torch.zeros(2, 2, 48, 48)
     plain = refine_flows(imgs, start, dense=0)
     assert not torch.equal(plain, refine_flows(imgs, start))
-    again = refine_flows(imgs, start, rounds=0, dense=0)
+    again = refine_flows(imgs, start, rounds=0, dense=0, variational=False)
     assert torch.equal(again, start)
 
 
@@ -328,3 +328,47 @@ def test_the_finest_grids_search_one_pixel_around_what_the_coarser_ones_found(mo
     reach.clear()
     refine_flows(imgs, torch.zeros(2, 2, 256, 256), dense=0, levels=0)
     assert reach == {256: {2}}
+
+
+def test_the_variational_refinement_smooths_a_noisy_flow_towards_the_true_one() -> None:
+    """A smooth texture moved by a sub-pixel shift, and a flow with independent per-pixel
+    noise around it: the refinement brings the end-point error down, and on a flat image
+    (no data term) a constant flow stays as it is."""
+    from hdrnet.models.hypotheses import variational_refine
+
+    imgs = _shifted_pair(1.3, size=64)
+    true = torch.cat([_uniform(1.3, 1, 64), _uniform(-1.3, 1, 64)])
+    noisy = true + 0.4 * torch.randn(true.shape, generator=torch.Generator().manual_seed(0))
+    other = torch.cat([imgs[1:], imgs[:1]])
+    got = variational_refine(imgs, other, noisy)
+    inner = (..., slice(12, -12), slice(12, -12))
+    before = (noisy - true)[inner].norm(dim=1).mean()
+    after = (got - true)[inner].norm(dim=1).mean()
+    assert float(after) < 0.5 * float(before), (float(before), float(after))
+    flat = torch.full((2, 3, 32, 32), 0.4)
+    const = torch.full((2, 2, 32, 32), 0.75)
+    torch.testing.assert_close(variational_refine(flat, flat, const), const)
+
+
+def test_the_search_keeps_its_variational_refinement_only_where_it_matches_better() -> None:
+    from hdrnet.models.hypotheses import variational_refine
+
+    g = torch.Generator().manual_seed(7)
+    imgs = torch.rand(2, 3, 64, 64, generator=g)
+    start = torch.randn(2, 2, 64, 64, generator=g)
+    on, off = refine_flows(imgs, start), refine_flows(imgs, start, variational=False)
+    other = torch.cat([imgs[1:], imgs[:1]])
+    smooth = variational_refine(imgs, other, off)
+    # every pixel has the search's flow or the refined one (to float rounding), and both occur
+    took_smooth = (on - smooth).abs().amax(1) < 1e-4
+    took_search = (on - off).abs().amax(1) < 1e-4
+    assert bool((took_smooth | took_search).all())
+    assert bool((took_smooth & ~took_search).any()) and bool((took_search & ~took_smooth).any())
+    net = tiny_net()  # the network's ablation switches the same thing
+    lin = imgs[:, None]
+    ev = torch.tensor([[-2.0], [1.0]])
+    with torch.no_grad():
+        full = net.pair_flows(lin[0], ev[0], lin[0], lin[1], ev[1], lin[1])[0]
+        ablated = net.pair_flows(lin[0], ev[0], lin[0], lin[1], ev[1], lin[1],
+                                 ablation=Ablation(variational=False))[0]
+    assert not torch.equal(full, ablated)

@@ -45,7 +45,7 @@ from torch import Tensor
 from hdrnet.models.warp import backward_warp, resize_flow
 
 __all__ = ["match_error", "box_difference", "select_flows", "refine_flows", "densify",
-           "propagate"]
+           "propagate", "variational_refine"]
 
 #: half side of the box over which the matching error is averaged, in flow-input pixels
 SELECT_RADIUS = 4
@@ -109,6 +109,16 @@ PROPAGATION_STEPS = (16, 8, 4, 2)
 #: ... and keeps it only where its error is lower by more than this (mean absolute code
 #: difference): float rounding, e.g. of warps of a flat or clipped region, is no evidence
 PROPAGATION_MARGIN = 1e-6
+#: the variational refinement (:func:`variational_refine`) that ends the search on its finest
+#: grid, as DIS's ends its patch search: the smoothness weight α² (in squared code values per
+#: px of flow), the warps (linearisations) and the Jacobi iterations per warp. 12 photo
+#: windows at 256², PSNR-T (PSNR-L) slow / fast, 2 exposures: without 31.73 (37.59) / 31.01
+#: (34.20) dB; α² 1e-3 30.71 / 29.92, 1e-2 31.85 / 30.81, 3e-2 32.04 / 30.98, 0.1 32.10 /
+#: 30.96, 0.3 32.03 / 30.87 (every pixel refined); 0.1 kept only where it matches better 32.05
+#: (37.72) / 31.16 (34.17); 10 iterations instead of 5: 32.09 / 30.87
+VARIATIONAL_SMOOTHNESS = 0.1
+VARIATIONAL_WARPS = 2
+VARIATIONAL_ITERATIONS = 5
 
 
 def match_error(src: Tensor, dst: Tensor, flow: Tensor, radius: int = SELECT_RADIUS) -> Tensor:
@@ -320,7 +330,7 @@ def _search_round(src: Tensor, other: Tensor, flow: Tensor, search: int, radius:
 def refine_flows(imgs: Tensor, flow: Tensor, search: int = SEARCH_RADIUS,
                  rounds: int = SEARCH_ROUNDS, radius: int = SELECT_RADIUS,
                  dense: int = DENSE_ITERATIONS, levels: int = SEARCH_LEVELS,
-                 steps: tuple[int, ...] = PROPAGATION_STEPS) -> Tensor:
+                 steps: tuple[int, ...] = PROPAGATION_STEPS, variational: bool = True) -> Tensor:
     """The local search: rounds of block matching around ``flow``, each keeping the shifted
     flow only where it matches better (as :func:`select_flows`: ties keep the old), then
     ``dense`` rounds of :func:`densify` and :func:`propagate` followed by one more search
@@ -337,15 +347,72 @@ def refine_flows(imgs: Tensor, flow: Tensor, search: int = SEARCH_RADIUS,
             :data:`SEARCH_LEVELS`, :data:`PROPAGATION_STEPS` (``()``: no propagation);
             ``search`` is the reach of the coarser grids' rounds, the finest
             :data:`FINE_SEARCH_GRIDS` reach at most :data:`FINE_SEARCH_RADIUS`.
+        variational: end with :func:`variational_refine` on the finest grid, kept where it
+            matches better.
 
     Returns:
         (2B, 2, h, w) the refined flows.
     """
     start = flow.detach()
     with torch.no_grad():  # the search picks shifts; gradients reach the flow it started from
-        found = _refine_level(imgs.detach(), start, search, rounds, radius, dense, levels,
-                              tuple(steps), depth=0)
+        src = imgs.detach()
+        found = _refine_level(src, start, search, rounds, radius, dense, levels, tuple(steps),
+                              depth=0)
+        if variational:
+            b = src.shape[0] // 2
+            other = torch.cat([src[b:], src[:b]], 0)
+            smooth = variational_refine(src, other, found)
+            better = _search_error(src, other, smooth, radius) < _search_error(src, other, found,
+                                                                                radius)
+            found = torch.where(better, smooth, found)
     return flow + (found - start)
+
+
+def _neighbour_mean(flow: Tensor) -> Tensor:
+    """Mean of each pixel's four neighbours (edges replicated), per channel of (B, C, H, W)."""
+    p = F.pad(flow, (1, 1, 1, 1), mode="replicate")
+    return 0.25 * (p[..., :-2, 1:-1] + p[..., 2:, 1:-1] + p[..., 1:-1, :-2] + p[..., 1:-1, 2:])
+
+
+def _central_gradients(img: Tensor) -> tuple[Tensor, Tensor]:
+    """x and y central differences of (B, C, H, W), one-sided at the edges."""
+    px = F.pad(img, (1, 1, 0, 0), mode="replicate")
+    py = F.pad(img, (0, 0, 1, 1), mode="replicate")
+    return 0.5 * (px[..., 2:] - px[..., :-2]), 0.5 * (py[..., 2:, :] - py[..., :-2, :])
+
+
+def variational_refine(src: Tensor, other: Tensor, flow: Tensor,
+                       alpha2: float = VARIATIONAL_SMOOTHNESS, warps: int = VARIATIONAL_WARPS,
+                       iterations: int = VARIATIONAL_ITERATIONS) -> Tensor:
+    """Horn-Schunck refinement of ``flow`` (src -> other), as DIS's variational step ends its
+    patch search: ``other`` warped by the flow is linearised (brightness constancy over all
+    channels), and the increment d minimises sum_c (I_x d_x + I_y d_y + I_t)² + α² |∇(flow +
+    d)|², solved per pixel as a 2x2 system by Jacobi iterations (the neighbours' mean for the
+    smoothness term); ``warps`` times, each around the last result. Where block matching gave
+    sub-pixel noise (a dark frame gained up, flat texture), the field becomes smooth where the
+    data allow; where the frames cannot tell (clipped or flat), the smoothness term fills in
+    from around.
+
+    Args:
+        src, other: (B, C, h, w) the images the flows start from and point into (canonical
+            codes of one exposure after matching); flow: (B, 2, h, w) in px of this grid.
+    """
+    for _ in range(warps):
+        warped = backward_warp(other, flow)
+        gx, gy = _central_gradients(warped)
+        it = warped - src
+        jxx, jyy = gx.square().sum(1, keepdim=True), gy.square().sum(1, keepdim=True)
+        jxy = (gx * gy).sum(1, keepdim=True)
+        bx, by = (gx * it).sum(1, keepdim=True), (gy * it).sum(1, keepdim=True)
+        a11, a22 = jxx + alpha2, jyy + alpha2
+        det = a11 * a22 - jxy.square()  # > 0: α² > 0 and J is positive semi-definite
+        d = torch.zeros_like(flow)
+        for _ in range(iterations):
+            mean = _neighbour_mean(flow + d) - flow  # the neighbours' increments, on average
+            rx, ry = alpha2 * mean[:, :1] - bx, alpha2 * mean[:, 1:] - by
+            d = torch.cat([a22 * rx - jxy * ry, a11 * ry - jxy * rx], 1) / det
+        flow = flow + d
+    return flow
 
 
 def _refine_level(src: Tensor, flow: Tensor, search: int, rounds: int, radius: int, dense: int,

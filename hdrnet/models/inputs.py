@@ -181,6 +181,8 @@ class Ablation:
         coarse_search: the local search runs on halved grids first (coarse to fine).
         propagation: the densification rounds also try the flows found a few px away
             (:func:`hdrnet.models.hypotheses.propagate`).
+        variational: the local search ends with a variational refinement on its finest grid
+            (:func:`hdrnet.models.hypotheses.variational_refine`).
     """
 
     unseen_fill: bool = True
@@ -192,3 +194,4 @@ class Ablation:
     densify: bool = True
     coarse_search: bool = True
     propagation: bool = True
+    variational: bool = True

@@ -220,6 +220,7 @@ class HDRNet(nn.Module):
             off = {**({} if ablation.densify else {"dense": 0}),
                    **({} if ablation.coarse_search else {"levels": 0}),
                    **({} if ablation.propagation else {"steps": ()}),
+                   **({} if ablation.variational else {"variational": False}),
                    **({} if rounds is None else {"rounds": rounds})}
             chosen = refine_flows(small, resize_flow(chosen, small.shape[-2:]), **off)
         flow = chosen if on_grid else self.flow_to_frame(chosen, size, flow_scale)
@@ -344,10 +345,10 @@ class HDRNet(nn.Module):
                       ev_b: Tensor, ldr_b: Tensor, *, flow_scale: int | None = None,
                       images: tuple[Tensor, Tensor] | None = None, on_grid: bool = False,
                       ablation: Ablation = FULL) -> tuple[Tensor, Tensor]:
-        """Flows a->b and b->a between the two same-exposure neighbours of a missing exposure,
-        for the unseen fill: the flow CNN with its coarse hypothesis (``ablation`` may switch
-        it off), then NEIGHBOUR_SEARCH_ROUNDS of the local search without densification."""
-        once = Ablation(coarse_hypothesis=ablation.coarse_hypothesis, densify=False)
+        """The unseen fill's flows a->b, b->a between a missing exposure's two same-exposure neighbours:
+        the CNN with its coarse hypothesis, NEIGHBOUR_SEARCH_ROUNDS search rounds, no densification."""
+        once = Ablation(coarse_hypothesis=ablation.coarse_hypothesis, densify=False,
+                        variational=ablation.variational)
         f_ab, f_ba, _ = self.pair_flows(lin_a, ev_a, ldr_a, lin_b, ev_b, ldr_b,
                                         flow_scale=flow_scale, ablation=once, images=images,
                                         on_grid=on_grid, rounds=NEIGHBOUR_SEARCH_ROUNDS)
