@@ -115,7 +115,10 @@ PROPAGATION_MARGIN = 1e-6
 #: windows at 256², PSNR-T (PSNR-L) slow / fast, 2 exposures: without 31.73 (37.59) / 31.01
 #: (34.20) dB; α² 1e-3 30.71 / 29.92, 1e-2 31.85 / 30.81, 3e-2 32.04 / 30.98, 0.1 32.10 /
 #: 30.96, 0.3 32.03 / 30.87 (every pixel refined); 0.1 kept only where it matches better 32.05
-#: (37.72) / 31.16 (34.17); 10 iterations instead of 5: 32.09 / 30.87
+#: (37.72) / 31.16 (34.17); 10 iterations instead of 5: 32.09 / 30.87. Kept where better:
+#: α² 0.05 32.04 / 31.17, 0.2 32.01 / 31.15; 3 warps 32.04 / 31.18; on every coarse level too
+#: 32.07 / 31.12 (PSNR-L fast 33.97); robust (IRLS) data weights 1/sqrt(I_t² + ε²), ε 0.02 /
+#: 0.05: 31.92 / 31.08, 31.97 / 31.12
 VARIATIONAL_SMOOTHNESS = 0.1
 VARIATIONAL_WARPS = 2
 VARIATIONAL_ITERATIONS = 5
