@@ -298,14 +298,17 @@ def test_refine_flows_without_propagation_is_the_search_before_it() -> None:
     start = torch.randn(2, 2, 64, 64, generator=g) * 3
     on, off = refine_flows(imgs, start), refine_flows(imgs, start, steps=())
     assert not torch.equal(on, off)
-    # the network's ablation switches the same thing
+    _assert_the_ablation_changes_pair_flows(imgs, Ablation(propagation=False))
+
+
+def _assert_the_ablation_changes_pair_flows(imgs: torch.Tensor, ablation: Ablation) -> None:
+    """The network's ``ablation`` switches its part off in ``pair_flows`` of the pair ``imgs``."""
     net = tiny_net()
     lin = imgs[:, None]
     ev = torch.tensor([[-2.0], [1.0]])
     with torch.no_grad():
         full = net.pair_flows(lin[0], ev[0], lin[0], lin[1], ev[1], lin[1])[0]
-        ablated = net.pair_flows(lin[0], ev[0], lin[0], lin[1], ev[1], lin[1],
-                                 ablation=Ablation(propagation=False))[0]
+        ablated = net.pair_flows(lin[0], ev[0], lin[0], lin[1], ev[1], lin[1], ablation=ablation)[0]
     assert not torch.equal(full, ablated)
 
 
@@ -364,11 +367,4 @@ def test_the_search_keeps_its_variational_refinement_only_where_it_matches_bette
     took_search = (on - off).abs().amax(1) < 1e-4
     assert bool((took_smooth | took_search).all())
     assert bool((took_smooth & ~took_search).any()) and bool((took_search & ~took_smooth).any())
-    net = tiny_net()  # the network's ablation switches the same thing
-    lin = imgs[:, None]
-    ev = torch.tensor([[-2.0], [1.0]])
-    with torch.no_grad():
-        full = net.pair_flows(lin[0], ev[0], lin[0], lin[1], ev[1], lin[1])[0]
-        ablated = net.pair_flows(lin[0], ev[0], lin[0], lin[1], ev[1], lin[1],
-                                 ablation=Ablation(variational=False))[0]
-    assert not torch.equal(full, ablated)
+    _assert_the_ablation_changes_pair_flows(imgs, Ablation(variational=False))
