@@ -70,19 +70,20 @@ FB_ALPHA2 = 4.0
 #: 28.34 / 30.00; (0.015, 0.04) 31.10 / 35.92, 28.36 / 30.01
 MATCH_LO = 0.02
 MATCH_HI = 0.05
-#: rounds of the local search (each scoring every shift within ±2 px, coarse to fine, no
+#: rounds of the local search (each scoring every shift within ±2 px, ±1 on the finest two
+#: grids, coarse to fine, no
 #: densification) on the neighbours' flow. Photo windows, 2 exposures, PSNR-T (PSNR-L) slow /
 #: fast, 256² (12 windows): two rounds 31.21 (35.97) / 29.33 (31.19) dB, one 31.21 (35.98) /
 #: 29.41 (31.37); 1080p (6): two 31.06 (35.41) / 29.01 (29.96), one 31.06 (35.37) / 29.05
 #: (29.98); one round less: 1080p 1.86, 1.84 -> 1.80, 1.81 s per 2-exposure frame, mean over
 #: cycles (3 exposures 3.42, 3.48 -> 3.31, 3.36), side by side
+#: Before those rounds, :meth:`~hdrnet.models.network.HDRNet.between_flows` runs the flow CNN
+#: with its coarse hypothesis, for the twice per-frame motion between the neighbours. Without /
+#: with it, 2 exposures, PSNR-T (PSNR-L) slow / fast: 256² (12) 31.73 (37.61) / 30.99 (34.01)
+#: and 31.73 (37.59) / 31.01 (34.20) dB; 720p (8) 30.80 (36.39) / 30.20 (31.71) and 30.79
+#: (36.41) / 30.22 (31.83); 384×256 paired 32.19 (38.17) / 30.79 (32.06) and 32.19 (38.16) /
+#: 30.81 (32.17). With densification as well: 256² 31.75 (37.95) / 30.84 (33.35), not kept.
 NEIGHBOUR_SEARCH_ROUNDS = 1
-#: (:meth:`~hdrnet.models.network.HDRNet.between_flows` runs the flow CNN with its coarse
-#: hypothesis, for the twice per-frame motion between the neighbours. Without / with it, 2
-#: exposures, PSNR-T (PSNR-L) slow / fast: 256² (12) 31.73 (37.61) / 30.99 (34.01) and 31.73
-#: (37.59) / 31.01 (34.20) dB; 720p (8) 30.80 (36.39) / 30.20 (31.71) and 30.79 (36.41) /
-#: 30.22 (31.83); 384×256 paired 32.19 (38.17) / 30.79 (32.06) and 32.19 (38.16) / 30.81
-#: (32.17). With densification as well: 256² 31.75 (37.95) / 30.84 (33.35), not kept.)
 #: the reference's fill is kept fully where its substitutes align the two neighbours at least as
 #: well as its own flows do (:func:`pair_agreement`), and not at all where they are worse by this
 #: much (box-averaged mean absolute code difference). 12 photo windows at 256², 2 exposures,
