@@ -71,8 +71,8 @@ FB_ALPHA2 = 4.0
 MATCH_LO = 0.02
 MATCH_HI = 0.05
 #: rounds of the local search (each scoring every shift within ±2 px, ±1 on the finest two
-#: grids, coarse to fine, no
-#: densification) on the neighbours' flow. Photo windows, 2 exposures, PSNR-T (PSNR-L) slow /
+#: grids, coarse to fine, no densification) on the neighbours' flow. Photo windows, 2
+#: exposures, PSNR-T (PSNR-L) slow /
 #: fast, 256² (12 windows): two rounds 31.21 (35.97) / 29.33 (31.19) dB, one 31.21 (35.98) /
 #: 29.41 (31.37); 1080p (6): two 31.06 (35.41) / 29.01 (29.96), one 31.06 (35.37) / 29.05
 #: (29.98); one round less: 1080p 1.86, 1.84 -> 1.80, 1.81 s per 2-exposure frame, mean over
