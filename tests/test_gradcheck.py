@@ -18,10 +18,11 @@ from hypothesis import strategies as st
 from torch.autograd import gradcheck
 
 from hdrnet.models import HDRNet
+from hdrnet.models.candidates import DARK_TIE_BREAK, DARK_TIE_SHARPNESS
 from hdrnet.models.correlation import correlation, displacements, soft_argmax
 from hdrnet.models.flow_net import MultiExposureFlowNet
 from hdrnet.models.heads import PRIOR_EPS, MergeHead, RefineHead
-from hdrnet.models.network import CANONICAL, DARK_TIE_BREAK, DARK_TIE_SHARPNESS
+from hdrnet.models.network import CANONICAL
 from hdrnet.models.warp import backward_warp, resize_flow
 from hdrnet.photometry import (
     GammaResponse,

@@ -17,6 +17,7 @@ import torch
 from torch import Tensor, nn
 
 from hdrnet.cycle import frames_per_sample, group_offsets
+from hdrnet.models.candidates import merge_candidates
 from hdrnet.models.flow_net import MultiExposureFlowNet
 from hdrnet.models.heads import MergeHead, RefineHead
 from hdrnet.models.hypotheses import refine_flows, select_flows
@@ -33,25 +34,14 @@ from hdrnet.models.inputs import (
     window_length,
 )
 from hdrnet.models.layers import crop_to, downsample, pad_to_multiple
-from hdrnet.models.occlusion import fb_tolerance, fill_occlusions, warp_agreement, warp_with_mask
+from hdrnet.models.occlusion import fb_tolerance, fill_occlusions, warp_with_mask
 from hdrnet.models.unseen import NEIGHBOUR_SEARCH_ROUNDS, fill_unseen, unseen_fields
 from hdrnet.models.warp import resize_flow
-from hdrnet.photometry import (
-    CANONICAL,
-    clip_consistency,
-    clipped_floor,
-    hat_weight,
-    match_gains,
-    reference_band,
-)
+from hdrnet.photometry import CANONICAL, match_gains
 
 __all__ = ["HDRNet", "CANONICAL", "MIN_SIZE", "group_offsets", "Frames", "Flows", "Scales",
            "Ablation"]
 
-#: merge prior: a tiny weight for the darker candidates, so that where every candidate is
-#: saturated the darkest one (which clips highest) wins; it falls by 2^-4 per stop brighter
-DARK_TIE_BREAK = 1e-3
-DARK_TIE_SHARPNESS = 4.0
 #: run as trained, every part on
 NATIVE = Scales()
 FULL = Ablation()
@@ -455,46 +445,6 @@ class HDRNet(nn.Module):
             "flow_to_ref": flow_to_ref,
         }
 
-    def merge_candidates(self, ref_lin: Tensor, ev_ref: Tensor, missing: Tensor, code_a: Tensor,
-                         code_b: Tensor, occ_a: Tensor, occ_b: Tensor, ev_k: Tensor, *,
-                         learned: bool = True, scale: int | None = None,
-                         linear: tuple[Tensor, Tensor] | None = None) -> Tensor:
-        """Merge head over the candidates [ref, L_1..L_k, warps a_1..a_k, b_1..b_k].
-
-        Shapes: ref_lin (B, 3, H, W), ev_ref (B,), the rest (B, k, C, H, W) and ev_k (B, k).
-        ``learned=False`` merges with the prior alone (a hat-weighted merge); ``scale`` is the
-        head's resolution divisor (default its own). ``linear``: the warps' linear values
-        (B, k, 3, H, W) each, whose codes ``code_a``, ``code_b`` are; given, the candidates'
-        HDR comes from them instead of decoding the codes again. The result is never below a
-        clipped reference's own value (:func:`hdrnet.photometry.clipped_floor`) and stays
-        within a few code values of a well-exposed one (:func:`~hdrnet.photometry.reference_band`).
-        """
-        ref_code = CANONICAL.forward(ref_lin)
-        # candidates kept as lists of (B, 3, H, W): no (B, M, 3, H, W) stacks at full resolution
-        codes = [ref_code, *missing.unbind(1), *code_a.unbind(1), *code_b.unbind(1)]
-        evs = torch.cat([ev_ref.unsqueeze(1), ev_k, ev_k, ev_k], 1)  # [B, M]
-        if linear is None:
-            lins = [CANONICAL.inverse(c) for c in codes]
-        else:  # no code -> linear round trip for the values that are linear already
-            lins = [ref_lin, *(CANONICAL.inverse(m) for m in missing.unbind(1)),
-                    *linear[0].unbind(1), *linear[1].unbind(1)]
-        seen = (clip_consistency(ref_lin, torch.exp2(ev_k - ev_ref.unsqueeze(1)))  # [B, k, 1, H, W]
-                * warp_agreement(code_a, code_b))  # a ghost in one warp: neither is trusted
-        vis = torch.cat([torch.ones_like(occ_a[:, :1]), torch.ones_like(occ_a),
-                         (1.0 - occ_a) * seen, (1.0 - occ_b) * seen], 1).squeeze(2)
-        darkness = torch.exp2(-DARK_TIE_SHARPNESS * (evs - evs.amin(1, keepdim=True)))
-        darkness = darkness.view(*evs.shape, 1, 1)
-        hats = torch.cat([hat_weight(c) for c in codes], 1)  # [B, M, H, W]
-        prior = hats * vis + DARK_TIE_BREAK * darkness
-        gaps = (ev_k - ev_ref.unsqueeze(1)) / 4.0  # [B, k]
-        feats = [  # concatenated by the head at its own resolution
-            ref_code,
-            missing.flatten(1, 2),
-            torch.cat([occ_a, occ_b], 1).flatten(1, 2),
-            gaps.view(*gaps.shape, 1, 1).expand(-1, -1, *ref_code.shape[-2:]),
-        ]
-        hdr = self.merge(lins, prior, feats, learned=learned, scale=scale, gains=torch.exp2(-evs))
-        # never below what a clipped reference proves, never far from a well-exposed one
-        return reference_band(clipped_floor(hdr, ref_lin, ev_ref), ref_lin, ev_ref,
-                              ref_code=ref_code)
-
+    def merge_candidates(self, *args, **kwargs) -> Tensor:
+        """:func:`hdrnet.models.candidates.merge_candidates` with this network's merge head."""
+        return merge_candidates(self.merge, *args, **kwargs)
