@@ -368,3 +368,15 @@ def test_the_search_keeps_its_variational_refinement_only_where_it_matches_bette
     assert bool((took_smooth | took_search).all())
     assert bool((took_smooth & ~took_search).any()) and bool((took_search & ~took_smooth).any())
     _assert_the_ablation_changes_pair_flows(imgs, Ablation(variational=False))
+
+
+def test_the_variational_smoothness_pulls_little_across_an_image_edge() -> None:
+    from hdrnet.models.hypotheses import _neighbour_weights
+
+    img = torch.zeros(1, 3, 8, 8)
+    img[..., 4:] = 0.8  # a vertical edge between columns 3 and 4
+    up, down, left, right = _neighbour_weights(img, 0.05)
+    torch.testing.assert_close(up + down + left + right, torch.ones(1, 1, 8, 8))
+    assert float(right[0, 0, 3, 3]) < 1e-3 and float(left[0, 0, 3, 4]) < 1e-3  # across the edge
+    assert abs(float(up[0, 0, 3, 3]) - 1 / 3) < 1e-3  # along it: the other three share
+    torch.testing.assert_close(up[0, 0, 3, 1], torch.tensor(0.25))  # flat: the plain mean

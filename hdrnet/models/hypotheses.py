@@ -122,6 +122,11 @@ PROPAGATION_MARGIN = 1e-6
 VARIATIONAL_SMOOTHNESS = 0.1
 VARIATIONAL_WARPS = 2
 VARIATIONAL_ITERATIONS = 5
+#: ... and the smoothness term's neighbours weighted by exp(-d / VARIATIONAL_EDGE) of their mean
+#: absolute code difference d from the pixel (:func:`_neighbour_weights`). Plain 4-neighbour
+#: mean: 32.05 / 31.16 dB PSNR-T slow / fast (above); 0.02: 32.08 / 31.21; 0.05: 32.13 / 31.24;
+#: 0.1: 32.12 / 31.23
+VARIATIONAL_EDGE = 0.05
 
 
 def match_error(src: Tensor, dst: Tensor, flow: Tensor, radius: int = SELECT_RADIUS) -> Tensor:
@@ -371,10 +376,20 @@ def refine_flows(imgs: Tensor, flow: Tensor, search: int = SEARCH_RADIUS,
     return flow + (found - start)
 
 
-def _neighbour_mean(flow: Tensor) -> Tensor:
-    """Mean of each pixel's four neighbours (edges replicated), per channel of (B, C, H, W)."""
-    p = F.pad(flow, (1, 1, 1, 1), mode="replicate")
-    return 0.25 * (p[..., :-2, 1:-1] + p[..., 2:, 1:-1] + p[..., 1:-1, :-2] + p[..., 1:-1, 2:])
+def _four_neighbours(x: Tensor) -> list[Tensor]:
+    """Each pixel's neighbours above, below, left and right of (B, C, H, W), edges replicated."""
+    p = F.pad(x, (1, 1, 1, 1), mode="replicate")
+    return [p[..., :-2, 1:-1], p[..., 2:, 1:-1], p[..., 1:-1, :-2], p[..., 1:-1, 2:]]
+
+
+def _neighbour_weights(img: Tensor, edge: float) -> list[Tensor]:
+    """Weights (B, 1, H, W) of the four neighbours, summing to 1: exp(-d / edge) of each one's
+    mean absolute difference d from the pixel over channels, so the smoothness term pulls a
+    flow less towards the other side of an image edge (where a motion boundary may be)."""
+    weights = [torch.exp(-(q - img).abs().mean(1, keepdim=True) / edge)
+               for q in _four_neighbours(img)]
+    total = weights[0] + weights[1] + weights[2] + weights[3]
+    return [w / total for w in weights]
 
 
 def _central_gradients(img: Tensor) -> tuple[Tensor, Tensor]:
@@ -386,12 +401,14 @@ def _central_gradients(img: Tensor) -> tuple[Tensor, Tensor]:
 
 def variational_refine(src: Tensor, other: Tensor, flow: Tensor,
                        alpha2: float = VARIATIONAL_SMOOTHNESS, warps: int = VARIATIONAL_WARPS,
-                       iterations: int = VARIATIONAL_ITERATIONS) -> Tensor:
+                       iterations: int = VARIATIONAL_ITERATIONS,
+                       edge: float = VARIATIONAL_EDGE) -> Tensor:
     """Horn-Schunck refinement of ``flow`` (src -> other), as DIS's variational step ends its
     patch search: ``other`` warped by the flow is linearised (brightness constancy over all
     channels), and the increment d minimises sum_c (I_x d_x + I_y d_y + I_t)² + α² |∇(flow +
     d)|², solved per pixel as a 2x2 system by Jacobi iterations (the neighbours' mean for the
-    smoothness term); ``warps`` times, each around the last result. Where block matching gave
+    smoothness term, weighted across ``src``'s edges: :func:`_neighbour_weights`); ``warps``
+    times, each around the last result. Where block matching gave
     sub-pixel noise (a dark frame gained up, flat texture), the field becomes smooth where the
     data allow; where the frames cannot tell (clipped or flat), the smoothness term fills in
     from around.
@@ -400,6 +417,7 @@ def variational_refine(src: Tensor, other: Tensor, flow: Tensor,
         src, other: (B, C, h, w) the images the flows start from and point into (canonical
             codes of one exposure after matching); flow: (B, 2, h, w) in px of this grid.
     """
+    weights = _neighbour_weights(src, edge)
     for _ in range(warps):
         warped = backward_warp(other, flow)
         gx, gy = _central_gradients(warped)
@@ -411,7 +429,8 @@ def variational_refine(src: Tensor, other: Tensor, flow: Tensor,
         det = a11 * a22 - jxy.square()  # > 0: α² > 0 and J is positive semi-definite
         d = torch.zeros_like(flow)
         for _ in range(iterations):
-            mean = _neighbour_mean(flow + d) - flow  # the neighbours' increments, on average
+            # the neighbours' increments, on average (weighted across image edges)
+            mean = sum(w * f for w, f in zip(weights, _four_neighbours(flow + d))) - flow
             rx, ry = alpha2 * mean[:, :1] - bx, alpha2 * mean[:, 1:] - by
             d = torch.cat([a22 * rx - jxy * ry, a11 * ry - jxy * rx], 1) / det
         flow = flow + d
