@@ -106,7 +106,8 @@ ABLATIONS = {"no_unseen_fill": Ablation(unseen_fill=False),
              "no_propagation": Ablation(propagation=False),
              "no_variational": Ablation(variational=False),
              "no_occlusion_fixing": Ablation(occlusion_fixing=False),
-             "no_refinement": Ablation(refinement=False)}
+             "no_refinement": Ablation(refinement=False),
+             "no_learned_merge": Ablation(learned_merge=False)}
 
 
 @torch.no_grad()
@@ -195,7 +196,8 @@ def evaluate(args: argparse.Namespace) -> list[dict]:
                                          scene=SceneConfig(photo_probability=args.photos),
                                          phase=phase)
                 for phase in phases]
-        methods = ["hdrnet", "no_occlusion_fixing", "no_refinement", "no_alignment", "dis",
+        methods = ["hdrnet", "no_occlusion_fixing", "no_refinement", "no_learned_merge",
+                   "no_alignment", "dis",
                    "true_flow", "oracle"]
         if net.unseen_fill:
             methods.insert(1, "no_unseen_fill")
@@ -276,6 +278,7 @@ LABELS = {
     "no_coarse_search": "hdrnet, local search on the flow grid only (no coarse level)",
     "cnn_only": "hdrnet, CNN-only flow input (no exposure matching)",
     "no_occlusion_fixing": "hdrnet without occlusion fixing",
+    "no_learned_merge": "hdrnet with the merge head's prior alone (a hat-weighted merge)",
     "no_refinement": "hdrnet without refinement (its prior: visibility-weighted warps)",
     "no_alignment": "same merge, no alignment (zero flow)",
     "dis": "OpenCV DIS flow (exposure-matched) + same merge",

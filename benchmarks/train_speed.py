@@ -15,7 +15,9 @@ config's network, loss and batch, with its data made the way the variant says:
 - ``bf16``: ``configured`` under CPU bf16 autocast;
 - ``channels_last``: ``configured`` with the heads in channels-last memory format;
 - ``no_fill``: ``configured`` without the unseen fill (its extra flow pass);
-- ``one_thread``: ``configured`` with one torch thread.
+- ``one_thread``: ``configured`` with one torch thread;
+- ``frozen_flow``: ``cached`` with the flow CNN frozen (``HDRVideoModule(frozen=[flow_net])``:
+  a fine-tune of the heads to the flows the network makes, whose flows need no autograd graph).
 
 The figures depend on what else runs on the machine: run it alone.
 """
@@ -37,7 +39,8 @@ from hdrnet.losses import HDRLoss
 from hdrnet.models.inputs import Frames
 from hdrnet.models.network import HDRNet
 
-VARIANTS = ("configured", "cached", "bf16", "channels_last", "no_fill", "one_thread")
+VARIANTS = ("configured", "cached", "bf16", "channels_last", "no_fill", "one_thread",
+            "frozen_flow")
 
 
 class _Replay(Dataset):
@@ -98,12 +101,14 @@ def measure(config: Path, variant: str, steps: int, threads: int, batch_size: in
     if variant == "channels_last":
         net.refine.to(memory_format=torch.channels_last)
         net.merge.to(memory_format=torch.channels_last)
+    if variant == "frozen_flow":
+        net.flow_net.requires_grad_(False)
     loss = HDRLoss(**loss_args)
-    opt = torch.optim.AdamW(net.parameters(), lr=lr)
+    opt = torch.optim.AdamW([p for p in net.parameters() if p.requires_grad], lr=lr)
     dm.train_samples = (steps + 1) * dm.batch_size
     dm.setup("fit")
     render_s = 0.0
-    if variant == "cached":
+    if variant in ("cached", "frozen_flow"):
         t = time.perf_counter()
         samples = [dm.train_set[i] for i in range(len(dm.train_set))]
         render_s = time.perf_counter() - t

@@ -15,10 +15,12 @@ from hdrnet.metrics import epe, hdr_metrics
 from hdrnet.models.inputs import Frames, Scales
 from hdrnet.models.network import HDRNet
 
-__all__ = ["HDRVideoModule", "CHECKPOINT_KEY", "transfer_matching", "weights_source"]
+__all__ = ["HDRVideoModule", "CHECKPOINT_KEY", "FREEZABLE", "transfer_matching", "weights_source"]
 
 #: where hdrnet keeps the network's plain-type configuration inside a Lightning checkpoint
 CHECKPOINT_KEY = "hdrnet"
+#: the network's parts with parameters, which ``HDRVideoModule(frozen=...)`` can keep fixed
+FREEZABLE = ("flow_net", "refine", "merge")
 
 
 def _default_optimizer(params: Any) -> torch.optim.Optimizer:
@@ -68,6 +70,9 @@ class HDRVideoModule(L.LightningModule):
             weights file, checkpoint or "shipped:K", leave the rest as built (e.g. a 3-exposure model from
             the 2-exposure one: the flow CNN and refinement head carry over, the merge head,
             whose inputs depend on the exposure count, starts from its prior).
+        frozen: parts of the network whose parameters stay as loaded, by name: "flow_net",
+            "refine", "merge" (e.g. ``[flow_net]`` fine-tunes the heads to the flows the
+            network makes; those flows then need no autograd graph, so a step costs less).
         test_scale: resolution of the test and predict steps: "auto" runs flow and heads at
             :func:`hdrnet.inference.auto_scale`'s multipliers for the frame size, as
             ``hdrnet reconstruct`` does (frames of training size run as trained); "native"
@@ -78,7 +83,7 @@ class HDRVideoModule(L.LightningModule):
                  optimizer: OptimizerCallable = _default_optimizer,
                  scheduler: LRSchedulerCallable | None = None,
                  weights: str | None = None, transfer_weights: str | None = None,
-                 test_scale: str = "auto") -> None:
+                 frozen: list[str] | None = None, test_scale: str = "auto") -> None:
         super().__init__()
         if test_scale not in ("auto", "native"):
             raise ValueError(f"test_scale must be 'auto' or 'native', got {test_scale!r}")
@@ -93,6 +98,15 @@ class HDRVideoModule(L.LightningModule):
             net.load_state_dict(loaded.state_dict())
         if transfer_weights is not None:
             self.transferred = transfer_matching(net, transfer_weights)
+        self.frozen = sorted(set(frozen or []))
+        unknown = [name for name in self.frozen if name not in FREEZABLE]
+        if unknown:
+            raise ValueError(f"frozen: unknown parts {unknown}; the network's parts are "
+                             f"{', '.join(FREEZABLE)}")
+        if len(self.frozen) == len(FREEZABLE):
+            raise ValueError(f"frozen: {self.frozen} leaves nothing to train")
+        for name in self.frozen:
+            getattr(net, name).requires_grad_(False)
         self.net = net
         self.loss = loss if loss is not None else HDRLoss()
         self.optimizer_factory = optimizer
@@ -183,7 +197,7 @@ class HDRVideoModule(L.LightningModule):
 
     # ------------------------------------------------------------------ optimisation
     def configure_optimizers(self) -> Any:
-        opt = self.optimizer_factory(self.parameters())
+        opt = self.optimizer_factory([p for p in self.parameters() if p.requires_grad])
         if self.scheduler_factory is None:
             return opt
         sched = self.scheduler_factory(opt)

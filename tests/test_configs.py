@@ -64,6 +64,18 @@ def test_finetune_2exp_is_the_base_with_its_overrides(base, capsys):
     assert fine["data"]["exposures"] == base["data"]["exposures"]
 
 
+def test_heads_2exp_freezes_the_flow_cnn_of_the_shipped_model(base, capsys):
+    heads = _resolved("heads_2exp.yaml", capsys)
+    fine = yaml.safe_load((CONFIGS / "finetune_2exp.yaml").read_text())
+    assert heads["model"]["frozen"] == ["flow_net"]
+    assert heads["model"]["weights"] == "default"
+    assert heads["data"]["seed"] == 4  # fresh windows, not the fine-tune's
+    assert heads["trainer"]["callbacks"][0]["init_args"]["dirpath"] == "checkpoints/heads_2exp"
+    assert heads["model"]["scheduler"]["init_args"]["T_max"] == heads["trainer"]["max_steps"]
+    for key in ("crop_size", "photo_probability", "max_motion"):
+        assert heads["data"][key] == fine[f"data.{key}"], key
+
+
 def test_finetune_3exp_overrides_steps_rate_and_weights(base, capsys):
     two = _resolved("finetune_2exp.yaml", capsys)
     fine = _resolved("finetune_3exp.yaml", capsys)

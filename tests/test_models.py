@@ -368,6 +368,35 @@ def test_tiny_overfit():
     assert losses[-1] < 0.7 * losses[0], losses
 
 
+def test_frozen_parts_stay_as_loaded_and_leave_the_optimiser():
+    from torch.utils.data import default_collate
+
+    from hdrnet.data import SyntheticHDRVideoDataset
+    from hdrnet.module import FREEZABLE, HDRVideoModule
+
+    net = tiny_net().train()
+    module = HDRVideoModule(net, frozen=["flow_net"])
+    opt = module.configure_optimizers()
+    trained = {id(p) for group in opt.param_groups for p in group["params"]}
+    assert trained == {id(p) for n, p in net.named_parameters() if not n.startswith("flow_net.")}
+    before = {n: p.detach().clone() for n, p in net.named_parameters()}
+    ds = SyntheticHDRVideoDataset(2, size=(48, 64), exposures=(-2.0, 1.0), seed=3)
+    batch = default_collate([ds[0], ds[1]])
+    loss = HDRLoss()
+    out = net(Frames.of(batch), flow_levels=loss.needs_flow_levels)
+    assert not out["flow_ref_to"].requires_grad  # no autograd graph through the flows
+    loss(out, batch, net)["loss"].backward()
+    opt.step()
+    assert all(p.grad is None for p in net.flow_net.parameters())
+    changed = {n for n, p in net.named_parameters() if not torch.equal(p, before[n])}
+    assert changed and not any(n.startswith("flow_net.") for n in changed)
+    assert any(n.startswith("merge.") for n in changed)
+    with pytest.raises(ValueError, match="unknown parts"):
+        HDRVideoModule(tiny_net(), frozen=["cnn"])
+    with pytest.raises(ValueError, match="leaves nothing to train"):
+        HDRVideoModule(tiny_net(), frozen=list(FREEZABLE))
+
+
 def test_transfer_matching_carries_flow_and_refinement_over(tmp_path):
     from hdrnet.inference import save_weights
     from hdrnet.module import transfer_matching
