@@ -16,7 +16,7 @@ config's network, loss and batch, with its data made the way the variant says:
 - ``channels_last``: ``configured`` with the heads in channels-last memory format;
 - ``no_fill``: ``configured`` without the unseen fill (its extra flow pass);
 - ``one_thread``: ``configured`` with one torch thread;
-- ``frozen_flow``: ``cached`` with the flow CNN frozen (``HDRVideoModule(frozen=[flow_net])``:
+- ``frozen_flow``: ``cached`` with the flow CNN frozen (as ``HDRVideoModule(frozen=[flow_net])``:
   a fine-tune of the heads to the flows the network makes, whose flows need no autograd graph).
 
 The figures depend on what else runs on the machine: run it alone.
@@ -38,6 +38,7 @@ from hdrnet.data.datamodule import HDRVideoDataModule
 from hdrnet.losses import HDRLoss
 from hdrnet.models.inputs import Frames
 from hdrnet.models.network import HDRNet
+from hdrnet.module import freeze_parts
 
 VARIANTS = ("configured", "cached", "bf16", "channels_last", "no_fill", "one_thread",
             "frozen_flow")
@@ -102,7 +103,7 @@ def measure(config: Path, variant: str, steps: int, threads: int, batch_size: in
         net.refine.to(memory_format=torch.channels_last)
         net.merge.to(memory_format=torch.channels_last)
     if variant == "frozen_flow":
-        net.flow_net.requires_grad_(False)
+        freeze_parts(net, ["flow_net"])
     loss = HDRLoss(**loss_args)
     opt = torch.optim.AdamW([p for p in net.parameters() if p.requires_grad], lr=lr)
     dm.train_samples = (steps + 1) * dm.batch_size

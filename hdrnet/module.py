@@ -15,7 +15,8 @@ from hdrnet.metrics import epe, hdr_metrics
 from hdrnet.models.inputs import Frames, Scales
 from hdrnet.models.network import HDRNet
 
-__all__ = ["HDRVideoModule", "CHECKPOINT_KEY", "FREEZABLE", "transfer_matching", "weights_source"]
+__all__ = ["HDRVideoModule", "CHECKPOINT_KEY", "FREEZABLE", "freeze_parts",
+           "transfer_matching", "weights_source"]
 
 #: where hdrnet keeps the network's plain-type configuration inside a Lightning checkpoint
 CHECKPOINT_KEY = "hdrnet"
@@ -53,6 +54,22 @@ def transfer_matching(net: HDRNet, source: str) -> list[str]:
     copied = [k for k, v in other.items() if k in own and own[k].shape == v.shape]
     net.load_state_dict({**own, **{k: other[k] for k in copied}})
     return copied
+
+
+def freeze_parts(net: HDRNet, names: list[str]) -> list[str]:
+    """Keep the named parts of ``net`` (of :data:`FREEZABLE`) as they are: their parameters
+    stop requiring gradients. Returns the names, sorted; ValueError for an unknown part or for
+    all of them (nothing left to train)."""
+    frozen = sorted(set(names))
+    unknown = [name for name in frozen if name not in FREEZABLE]
+    if unknown:
+        raise ValueError(f"frozen: unknown parts {unknown}; the network's parts are "
+                         f"{', '.join(FREEZABLE)}")
+    if len(frozen) == len(FREEZABLE):
+        raise ValueError(f"frozen: {frozen} leaves nothing to train")
+    for name in frozen:
+        getattr(net, name).requires_grad_(False)
+    return frozen
 
 
 class HDRVideoModule(L.LightningModule):
@@ -98,15 +115,7 @@ class HDRVideoModule(L.LightningModule):
             net.load_state_dict(loaded.state_dict())
         if transfer_weights is not None:
             self.transferred = transfer_matching(net, transfer_weights)
-        self.frozen = sorted(set(frozen or []))
-        unknown = [name for name in self.frozen if name not in FREEZABLE]
-        if unknown:
-            raise ValueError(f"frozen: unknown parts {unknown}; the network's parts are "
-                             f"{', '.join(FREEZABLE)}")
-        if len(self.frozen) == len(FREEZABLE):
-            raise ValueError(f"frozen: {self.frozen} leaves nothing to train")
-        for name in self.frozen:
-            getattr(net, name).requires_grad_(False)
+        self.frozen = freeze_parts(net, frozen or [])
         self.net = net
         self.loss = loss if loss is not None else HDRLoss()
         self.optimizer_factory = optimizer
