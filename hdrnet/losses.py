@@ -58,6 +58,9 @@ class HDRLoss(nn.Module):
         hdr_linear: weight of an L1 term on the normalised *linear* HDR (h = H / s clipped to
             [0, 1]): the μ-law term compresses highlights ~log(1 + μ) = 8.5x below shadows'
             weight, so errors in clipped-and-reconstructed highlights barely count there.
+        hdr_linear_mse: weight of a squared-error term on the same normalised linear HDR: what
+            PSNR-L measures, so the largest (highlight) errors count most. Its values are small
+            (an MSE of 1.6e-4 is 38 dB PSNR-L), so its weight is of the order of 100.
         flow_level_weights: weights of the flow pyramid levels, coarsest first; every level is
             upsampled and scored in full-resolution pixels, so the finest weighs most.
         well_exposed_sigma: σ of the well-exposedness weight in α (Mertens et al.: 0.2).
@@ -69,10 +72,11 @@ class HDRLoss(nn.Module):
                  ec_motion: float = 0.01, et: float = 0.1, flow: float = 0.01,
                  flow_level_weights: tuple[float, ...] = (0.1, 0.2, 0.3, 0.4),
                  well_exposed_sigma: float = 0.2, ec_motion_scale: int = 2,
-                 hdr_linear: float = 0.0) -> None:
+                 hdr_linear: float = 0.0, hdr_linear_mse: float = 0.0) -> None:
         super().__init__()
         self.weights = {"hdr": hdr, "missing": missing, "ec_grad": ec_grad,
-                        "ec_motion": ec_motion, "et": et, "flow": flow, "hdr_linear": hdr_linear}
+                        "ec_motion": ec_motion, "et": et, "flow": flow, "hdr_linear": hdr_linear,
+                        "hdr_linear_mse": hdr_linear_mse}
         self.flow_level_weights = list(flow_level_weights)
         self.well_exposed_sigma = well_exposed_sigma
         self.ec_motion_scale = int(ec_motion_scale)
@@ -98,6 +102,8 @@ class HDRLoss(nn.Module):
         terms["hdr"] = (mu_law(pred_h) - mu_law(gt_h)).abs().mean()
         if self.weights["hdr_linear"] > 0:
             terms["hdr_linear"] = (pred_h - gt_h).abs().mean()
+        if self.weights["hdr_linear_mse"] > 0:
+            terms["hdr_linear_mse"] = (pred_h - gt_h).square().mean()
 
         missing = out["missing"]  # [B, k, 3, H, W] canonical codes
         flat = missing.flatten(0, 1)

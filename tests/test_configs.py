@@ -76,6 +76,18 @@ def test_heads_2exp_freezes_the_flow_cnn_of_the_shipped_model(base, capsys):
         assert heads["data"][key] == fine[f"data.{key}"], key
 
 
+def test_heads_2exp_mse_adds_the_squared_linear_term_to_heads_2exp(capsys):
+    heads = _resolved("heads_2exp.yaml", capsys)
+    mse = _resolved("heads_2exp_mse.yaml", capsys)
+    loss, base_loss = mse["model"]["loss"]["init_args"], heads["model"]["loss"]["init_args"]
+    assert loss["hdr_linear_mse"] == pytest.approx(20.0) and base_loss["hdr_linear_mse"] == 0.0
+    assert loss["hdr_linear"] == base_loss["hdr_linear"]
+    assert mse["model"]["frozen"] == ["flow_net"]
+    assert mse["trainer"]["callbacks"][0]["init_args"]["dirpath"] == "checkpoints/heads_2exp_mse"
+    assert mse["trainer"]["logger"]["init_args"]["name"] == "heads_2exp_mse"
+    assert mse["data"] == heads["data"] and mse["trainer"]["max_steps"] == heads["trainer"]["max_steps"]
+
+
 def test_finetune_3exp_overrides_steps_rate_and_weights(base, capsys):
     two = _resolved("finetune_2exp.yaml", capsys)
     fine = _resolved("finetune_3exp.yaml", capsys)

@@ -23,6 +23,7 @@ from hdrnet.models.unseen import (
     unseen_fields,
     unseen_mask,
 )
+from hdrnet.photometry import normalize_hdr
 
 
 def test_constant_velocity_flows_are_exact_fractions() -> None:
@@ -157,6 +158,13 @@ def test_linear_term_counts_highlight_errors() -> None:
     off, on = HDRLoss(hdr_linear=0.0)(out, batch, net), HDRLoss(hdr_linear=1.0)(out, batch, net)
     assert "hdr_linear" not in off and float(on["hdr_linear"]) > 0
     torch.testing.assert_close(on["loss"] - off["loss"], on["hdr_linear"])
+    # the squared term on the same values: the mean of the squared errors, which weighs the
+    # largest errors most (PSNR-L's measure)
+    sq = HDRLoss(hdr_linear=0.0, hdr_linear_mse=100.0)(out, batch, net)
+    ev_min = batch["ev"].amin(1)
+    err = normalize_hdr(out["hdr"], ev_min) - normalize_hdr(batch["hdr"], ev_min)
+    torch.testing.assert_close(sq["hdr_linear_mse"], err.square().mean())
+    torch.testing.assert_close(sq["loss"] - off["loss"], 100.0 * sq["hdr_linear_mse"])
 
 
 def test_a_clipped_reference_bounds_the_merge_from_below() -> None:
