@@ -60,7 +60,8 @@ class HDRLoss(nn.Module):
             weight, so errors in clipped-and-reconstructed highlights barely count there.
         hdr_linear_mse: weight of a squared-error term on the same normalised linear HDR: what
             PSNR-L measures, so the largest (highlight) errors count most. Its values are small
-            (an MSE of 1.6e-4 is 38 dB PSNR-L), so its weight is of the order of 100.
+            (an MSE of 1.6e-4 is 38 dB PSNR-L): at weight 20 (configs/heads_2exp_mse.yaml) it is
+            about the μ-law term's size on the shipped model's training windows.
         flow_level_weights: weights of the flow pyramid levels, coarsest first; every level is
             upsampled and scored in full-resolution pixels, so the finest weighs most.
         well_exposed_sigma: σ of the well-exposedness weight in α (Mertens et al.: 0.2).
