@@ -101,10 +101,11 @@ class HDRLoss(nn.Module):
         ev_min = batch["ev"].amin(1)
         pred_h, gt_h = normalize_hdr(out["hdr"], ev_min), normalize_hdr(batch["hdr"], ev_min)
         terms["hdr"] = (mu_law(pred_h) - mu_law(gt_h)).abs().mean()
+        linear_err = pred_h - gt_h  # the linear terms' error (normalised HDR)
         if self.weights["hdr_linear"] > 0:
-            terms["hdr_linear"] = (pred_h - gt_h).abs().mean()
+            terms["hdr_linear"] = linear_err.abs().mean()
         if self.weights["hdr_linear_mse"] > 0:
-            terms["hdr_linear_mse"] = (pred_h - gt_h).square().mean()
+            terms["hdr_linear_mse"] = linear_err.square().mean()
 
         missing = out["missing"]  # [B, k, 3, H, W] canonical codes
         flat = missing.flatten(0, 1)
