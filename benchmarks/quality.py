@@ -105,6 +105,7 @@ ABLATIONS = {"no_unseen_fill": Ablation(unseen_fill=False),
              "no_coarse_search": Ablation(coarse_search=False),
              "no_propagation": Ablation(propagation=False),
              "no_variational": Ablation(variational=False),
+             "no_global_motion": Ablation(global_motion=False),
              "no_occlusion_fixing": Ablation(occlusion_fixing=False),
              "no_refinement": Ablation(refinement=False),
              "no_learned_merge": Ablation(learned_merge=False)}
@@ -203,6 +204,8 @@ def evaluate(args: argparse.Namespace) -> list[dict]:
             methods.insert(1, "no_unseen_fill")
         if net.coarse_hypothesis:
             methods.insert(1, "no_coarse_hypothesis")
+        if net.global_motion:
+            methods.insert(1, "no_global_motion")
         if net.local_search:
             methods.insert(1, "no_variational")
             methods.insert(1, "no_propagation")
@@ -275,6 +278,7 @@ LABELS = {
     "no_densify": "hdrnet, local search without densification",
     "no_propagation": "hdrnet, local search without propagation",
     "no_variational": "hdrnet, local search without its variational refinement",
+    "no_global_motion": "hdrnet without the global motion hypothesis",
     "no_coarse_search": "hdrnet, local search on the flow grid only (no coarse level)",
     "cnn_only": "hdrnet, CNN-only flow input (no exposure matching)",
     "no_occlusion_fixing": "hdrnet without occlusion fixing",

@@ -268,12 +268,17 @@ class Reconstructor:
                     between = torch.stack([torch.stack([
                         self.net.flow_to_frame(f, size, flow_scale) for f in self._between_flows(
                             a, b, frame_cache, flow_cache, flow_scale)], 1) for a, b in groups], 1)
+                # the global motion hypothesis's affine fits, over the whole frame (before any
+                # tiling), needed only where some neighbour is darker than the reference
+                motion = None
+                if self.net.fits_motion() and any(evs[i] < evs[n] for i in idx):
+                    motion = self.net.window_motions(ref.lin, [f for f, _ in flows], scale)
                 # kept per frame: a tile stacks only its crops, no full-size window copy
                 window = Frames(tuple(frame_cache[i].ldr for i in idx),
                                 tuple(frame_cache[i].lin for i in idx),
                                 torch.stack([frame_cache[i].ev[0] for i in idx])[None])
                 hdr = self.net(window, Flows(tuple(f for f, _ in flows),
-                                             tuple(b for _, b in flows), between),
+                                             tuple(b for _, b in flows), between, motion),
                                scales=scale, tile=self._tile(h, w), intermediates=False)["hdr"]
             yield n, hdr[0].float().cpu()
             # keep only what later windows can still use: memory stays flat

@@ -326,7 +326,8 @@ def test_given_flows_equal_the_computed_ones(k):
         per_frame = Frames(tuple(x.clone() for x in frames.ldr.unbind(1)),
                            tuple(x.clone() for x in frames.lin.unbind(1)), frames.ev)
         split = Flows(tuple(x.clone() for x in flows.ref_to.unbind(1)),
-                      tuple(x.clone() for x in flows.to_ref.unbind(1)), flows.between)
+                      tuple(x.clone() for x in flows.to_ref.unbind(1)), flows.between,
+                      flows.motion)
         tupled = net(per_frame, split)["hdr"]
         streamed = net(per_frame, split, intermediates=False)["hdr"]
     for key in ("hdr", "missing", "flow_ref_to"):

@@ -62,7 +62,8 @@ def main(argv: list[str] | None = None) -> int:
 
 
 #: configuration switches of parts with no weights: a file with one off runs the same weights
-WEIGHTLESS_PARTS = ("unseen_fill", "coarse_hypothesis", "local_search", "occlusion_fixing")
+WEIGHTLESS_PARTS = ("unseen_fill", "coarse_hypothesis", "local_search", "occlusion_fixing",
+                    "global_motion")
 
 
 def _without(net: HDRNet, parts: list[str]) -> HDRNet:

@@ -133,19 +133,30 @@ class Flows:
         to_ref: from each frame to the reference, same layout.
         between: (B, K-1, 2, 2, H, W) flows a->b and b->a between the two neighbours of each
             missing exposure, for the unseen fill; None: no fill.
+        motion: (B, N, 2, 3) an affine fit of each reference -> frame flow over the whole
+            frame, in the frame's pixel coordinates (zero at the reference), for the global
+            motion hypothesis (:mod:`hdrnet.models.global_motion`); None: no hypothesis.
     """
 
     ref_to: PerFrame
     to_ref: PerFrame
     between: Tensor | None = None
+    motion: Tensor | None = None
 
     def stacked(self, box: Box | None = None) -> Flows:
-        """The same flows as window tensors, cropped to ``box`` if given."""
-        between = self.between
-        if between is not None and box is not None:
+        """The same flows as window tensors, cropped to ``box`` if given (the affine motions
+        then in the crop's coordinates)."""
+        between, motion = self.between, self.motion
+        if box is not None:
             y0, y1, x0, x1 = box
-            between = between[..., y0:y1, x0:x1]
-        return Flows(stack_window(self.ref_to, box), stack_window(self.to_ref, box), between)
+            if between is not None:
+                between = between[..., y0:y1, x0:x1]
+            if motion is not None:
+                from hdrnet.models.global_motion import shift_motion
+
+                motion = shift_motion(motion, x0, y0)
+        return Flows(stack_window(self.ref_to, box), stack_window(self.to_ref, box), between,
+                     motion)
 
     def fields(self) -> Sequence[Tensor]:
         """Every flow field, per frame or stacked (for the largest displacement of a region)."""
@@ -183,6 +194,8 @@ class Ablation:
             (:func:`hdrnet.models.hypotheses.propagate`).
         variational: the local search ends with a variational refinement on its finest grid
             (:func:`hdrnet.models.hypotheses.variational_refine`).
+        global_motion: an affine fit of each flow as a second hypothesis where the reference
+            is clipped (:mod:`hdrnet.models.global_motion`).
     """
 
     unseen_fill: bool = True
@@ -195,3 +208,4 @@ class Ablation:
     coarse_search: bool = True
     propagation: bool = True
     variational: bool = True
+    global_motion: bool = True

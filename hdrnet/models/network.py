@@ -19,6 +19,7 @@ from torch import Tensor, nn
 from hdrnet.cycle import frames_per_sample, group_offsets
 from hdrnet.models.candidates import merge_candidates
 from hdrnet.models.flow_net import MultiExposureFlowNet
+from hdrnet.models.global_motion import fill_global_motion, fit_motions
 from hdrnet.models.heads import MergeHead, RefineHead
 from hdrnet.models.hypotheses import refine_flows, select_flows
 from hdrnet.models.inputs import (
@@ -35,7 +36,12 @@ from hdrnet.models.inputs import (
 )
 from hdrnet.models.layers import crop_to, downsample, pad_to_multiple
 from hdrnet.models.occlusion import fb_tolerance, fill_occlusions, warp_with_mask
-from hdrnet.models.unseen import NEIGHBOUR_SEARCH_ROUNDS, fill_unseen, unseen_fields
+from hdrnet.models.unseen import (
+    NEIGHBOUR_SEARCH_ROUNDS,
+    downsampled,
+    fill_unseen,
+    unseen_fields,
+)
 from hdrnet.models.warp import resize_flow
 from hdrnet.photometry import CANONICAL, match_gains
 
@@ -77,6 +83,9 @@ class HDRNet(nn.Module):
             without it.
         local_search: refine the flow by block matching within ±2 px, coarse to fine, and
             densify it (:func:`hdrnet.models.hypotheses.refine_flows`); no parameters.
+        global_motion: where a bright reference is clipped, try an affine fit of each of its
+            flows over the whole frame instead, where the two darker neighbours agree better
+            with it (:mod:`hdrnet.models.global_motion`); no parameters.
 
     These are the network's configuration (saved with its weights); a call switches parts off
     for itself with ``forward(..., ablation=Ablation(...))``, the learned merge included, and
@@ -102,6 +111,7 @@ class HDRNet(nn.Module):
         unseen_fill: bool = True,
         coarse_hypothesis: bool = True,
         local_search: bool = True,
+        global_motion: bool = True,
     ) -> None:
         super().__init__()
         if num_exposures not in (2, 3):
@@ -122,6 +132,7 @@ class HDRNet(nn.Module):
             "unseen_fill": bool(unseen_fill),
             "coarse_hypothesis": bool(coarse_hypothesis),
             "local_search": bool(local_search),
+            "global_motion": bool(global_motion),
         }
         self.flow_net = MultiExposureFlowNet(tuple(feature_channels), tuple(fusion_channels),
                                              max_displacement)
@@ -140,6 +151,7 @@ class HDRNet(nn.Module):
     unseen_fill = _config_view("unseen_fill")
     coarse_hypothesis = _config_view("coarse_hypothesis")
     local_search = _config_view("local_search")
+    global_motion = _config_view("global_motion")
 
     @property
     def frames_per_sample(self) -> int:
@@ -237,6 +249,17 @@ class HDRNet(nn.Module):
         """Whether the unseen fill runs (configured and not switched off)."""
         return self.unseen_fill and ablation.unseen_fill
 
+    def fits_motion(self, ablation: Ablation = FULL) -> bool:
+        """Whether the global motion hypothesis runs (configured and not switched off)."""
+        return self.global_motion and ablation.global_motion
+
+    def window_motions(self, ref: Tensor, ref_to: list[Tensor], scales: Scales = NATIVE
+                       ) -> Tensor:
+        """Affine fits (B, N, 2, 3) of the reference's flows to the N frames of a window over
+        the whole frame (:func:`hdrnet.models.global_motion.fit_motions`): ``ref`` (B, 3, H, W)
+        linear, ``ref_to`` the N flows (B, 2, H, W), the reference's own (zero) included."""
+        return fit_motions(ref, ref_to, self.flow_scale * scales.flow)
+
     # ------------------------------------------------------------------ graph
     def forward(self, frames: Frames, flows: Flows | None = None, *, scales: Scales = NATIVE,
                 ablation: Ablation = FULL, tile: int | None = None, flow_levels: bool = False,
@@ -323,7 +346,10 @@ class HDRNet(nn.Module):
             # [kB, 2, H, W] x 2 -> [B, k, 2 (a->b, b->a), 2, H, W]
             between = torch.stack([ab.reshape(k, b, 2, *ldr.shape[-2:]),
                                    ba.reshape(k, b, 2, *ldr.shape[-2:])], 2).transpose(0, 1)
-        flows = Flows(neighbours_to_window(f_src_to, m, b), neighbours_to_window(f_to_src, m, b), between)
+        ref_to = neighbours_to_window(f_src_to, m, b)
+        motion = (self.window_motions(lin[:, c], list(ref_to.unbind(1)), scales)
+                  if self.fits_motion(ablation) else None)
+        flows = Flows(ref_to, neighbours_to_window(f_to_src, m, b), between, motion)
         if not levels:
             return flows, {}
         return flows, {  # rows: ref->neighbours, then neighbours->ref
@@ -381,6 +407,9 @@ class HDRNet(nn.Module):
         def rep(x: Tensor) -> Tensor:  # the reference once per group
             return x if k == 1 else x.repeat(k, 1, 1, 1)
 
+        def grp_motion(x: Tensor, idx: list[int]) -> Tensor:  # [B, N, 2, 3] -> [kB, 2, 3]
+            return x[:, idx].transpose(0, 1).reshape(len(idx) * b, 2, 3)
+
         fa, fb = grp(flow_ref_to, ia), grp(flow_ref_to, ib)
         fa_back, fb_back = grp(flow_to_ref, ia), grp(flow_to_ref, ib)
         ev_ref = ev[:, c]
@@ -388,6 +417,15 @@ class HDRNet(nn.Module):
         # only darker neighbours see what the clipped reference cannot; brighter ones clip in
         # the same places, so their flow is no better there (and nothing is filled)
         darker = ev_k < ev_ref.repeat(k)  # [kB]
+        filled = False
+        grid = self.flow_scale * scales.flow
+        small: list[tuple[Tensor, ...]] = []  # the fills' images on the flow grid, made once
+
+        def small_images() -> tuple[Tensor, ...]:
+            if not small:
+                small.append(downsampled((rep(ref), grp(lin, ia), grp(lin, ib)), grid))
+            return small[0]
+
         if flows.between is not None and self.fills_unseen(ablation) and bool(darker.any()):
             between = flows.between.transpose(0, 1).reshape(k * b, 2, 2, *ref.shape[-2:])
             frac = torch.tensor([(c - i) / self.num_exposures for i in ia], dtype=ref.dtype,
@@ -395,18 +433,27 @@ class HDRNet(nn.Module):
             gain = torch.exp2((ev_ref.repeat(k) - ev_k).clamp_min(0.0))  # a, b matched to ref
             subs, (m_ref, m_a, m_b) = unseen_fields(
                 rep(ref), grp(lin, ia), grp(lin, ib), between, frac, darker,
-                gain, scale=self.flow_scale * scales.flow, own=(fa, fb))
+                gain, scale=grid, own=(fa, fb), small_images=small_images())
             fa, fb = fill_unseen(fa, subs[0], m_ref), fill_unseen(fb, subs[1], m_ref)
             fa_back, fb_back = fill_unseen(fa_back, subs[2], m_a), fill_unseen(fb_back, subs[3], m_b)
-            if intermediates:  # the filled flows, for the caller (window tensors)
-                flow_ref_to, flow_to_ref = flow_ref_to.clone(), flow_to_ref.clone()
-                for g, (i, j) in enumerate(zip(ia, ib)):
-                    rows = slice(g * b, (g + 1) * b)
-                    flow_ref_to[:, i], flow_ref_to[:, j] = fa[rows], fb[rows]
-                    flow_to_ref[:, i], flow_to_ref[:, j] = fa_back[rows], fb_back[rows]
+            filled = True
+        if flows.motion is not None and self.fits_motion(ablation) and bool(darker.any()):
+            # where the reference is clipped, an affine fit of each flow where the darker
+            # neighbours agree better with it
+            fa, fb, fa_back, fb_back = fill_global_motion(
+                rep(ref), grp(lin, ia), grp(lin, ib), (fa, fb, fa_back, fb_back),
+                grp_motion(flows.motion, ia), grp_motion(flows.motion, ib), darker,
+                scale=grid, small_images=small_images())
+            filled = True
+        if filled and intermediates:  # the filled flows, for the caller (window tensors)
+            flow_ref_to, flow_to_ref = flow_ref_to.clone(), flow_to_ref.clone()
+            for g, (i, j) in enumerate(zip(ia, ib)):
+                rows = slice(g * b, (g + 1) * b)
+                flow_ref_to[:, i], flow_ref_to[:, j] = fa[rows], fb[rows]
+                flow_to_ref[:, i], flow_to_ref[:, j] = fa_back[rows], fb_back[rows]
         # the neighbours' linear values (the missing exposure) warped onto the reference, and
         # their occlusion masks [kB, 1, H, W] on the flows' own grid (brighter ones: looser)
-        grid, tol = self.flow_scale * scales.flow, fb_tolerance(darker).to(ref.dtype)
+        tol = fb_tolerance(darker).to(ref.dtype)
         warp_a, occ_a = warp_with_mask(grp(lin, ia), fa, fa_back, grid, tol)
         warp_b, occ_b = warp_with_mask(grp(lin, ib), fb, fb_back, grid, tol)
         if self.occlusion_fixing and ablation.occlusion_fixing:

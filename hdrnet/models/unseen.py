@@ -50,8 +50,8 @@ from hdrnet.models.occlusion import fb_inconsistency
 from hdrnet.models.warp import backward_warp, resize_flow
 from hdrnet.photometry import CANONICAL
 
-__all__ = ["unseen_mask", "neighbour_flows_to_ref", "fill_unseen", "match_gate", "pair_agreement",
-           "unseen_fields", "NEIGHBOUR_SEARCH_ROUNDS"]
+__all__ = ["grid_size", "downsampled", "unseen_mask", "neighbour_flows_to_ref", "fill_unseen",
+           "match_gate", "pair_agreement", "unseen_fields", "NEIGHBOUR_SEARCH_ROUNDS"]
 
 #: a matched linear value counts as clipped from CLIP_LO (partly) to CLIP_HI (fully): the flow
 #: CNN's inputs are clipped at 1, and the last few percent below it carry little texture in
@@ -94,6 +94,19 @@ AGREEMENT_MARGIN = 0.005
 #: the mask is widened and softened by a box filter of this size (pixels), so that the fill
 #: also covers the blurred rim of a clipped region and does not switch abruptly
 MASK_BLUR = 5
+
+
+def grid_size(size: tuple[int, int], scale: int) -> tuple[int, int]:
+    """(H, W) of a frame of ``size`` at 1/``scale`` (rounded up, as the flow grid is)."""
+    return size if scale <= 1 else (-(-size[0] // scale), -(-size[1] // scale))
+
+
+def downsampled(images: tuple[Tensor, ...], scale: int) -> tuple[Tensor, ...]:
+    """(B, C, H, W) images area-downsampled to :func:`grid_size` (as they are at scale 1)."""
+    small = grid_size(tuple(images[0].shape[-2:]), scale)
+    if small == tuple(images[0].shape[-2:]):
+        return tuple(images)
+    return tuple(F.interpolate(x, size=small, mode="area") for x in images)
 
 
 def unseen_mask(lin: Tensor, gain: Tensor) -> Tensor:
@@ -157,7 +170,8 @@ def pair_agreement(code_a: Tensor, code_b: Tensor, to_a: Tensor, to_b: Tensor) -
 
 def unseen_fields(lin_ref: Tensor, lin_a: Tensor, lin_b: Tensor, between: Tensor, frac_a: Tensor,
                   darker: Tensor, gain: Tensor, scale: int = 1,
-                  own: tuple[Tensor, Tensor] | None = None
+                  own: tuple[Tensor, Tensor] | None = None,
+                  small_images: tuple[Tensor, Tensor, Tensor] | None = None
                   ) -> tuple[tuple[Tensor, ...], tuple[Tensor, Tensor, Tensor]]:
     """The substitute flows and the masks of the unseen fill for one missing exposure.
 
@@ -172,17 +186,16 @@ def unseen_fields(lin_ref: Tensor, lin_a: Tensor, lin_b: Tensor, between: Tensor
         own: the reference's own flows ref->a and ref->b (B, 2, H, W): the reference's fill is
             then kept only where its substitutes align a and b at least as well
             (:data:`AGREEMENT_MARGIN`); None: no such test.
+        small_images: ``lin_ref``, ``lin_a``, ``lin_b`` already area-downsampled to 1/scale
+            (:func:`downsampled`), if the caller has them.
 
     Returns:
         (ref->a, ref->b, a->ref, b->ref) substitutes and the masks (m_ref, m_a, m_b), all at
         (H, W).
     """
     size = tuple(lin_ref.shape[-2:])
-    small = size if scale <= 1 else (-(-size[0] // scale), -(-size[1] // scale))
-
-    def lo(x: Tensor) -> Tensor:
-        return x if small == size else F.interpolate(x, size=small, mode="area")
-
+    small = grid_size(size, scale)
+    small_ref, small_a, small_b = small_images or downsampled((lin_ref, lin_a, lin_b), scale)
     ab, ba = resize_flow(between[:, 0], small), resize_flow(between[:, 1], small)
     subs = neighbour_flows_to_ref(ab, ba, frac_a)
     # thresholds in the small grid's pixels
@@ -190,7 +203,6 @@ def unseen_fields(lin_ref: Tensor, lin_a: Tensor, lin_b: Tensor, between: Tensor
     ok = darker.to(lin_ref.dtype).view(-1, 1, 1, 1)
     # trusted where consistent both ways and where it aligns the neighbours (both of one
     # exposure, not clipped where the reference is)
-    small_a, small_b = lo(lin_a), lo(lin_b)
     code_a = CANONICAL.forward(small_a.clamp(0.0, 1.0))
     code_b = CANONICAL.forward(small_b.clamp(0.0, 1.0))
     fb_a = ok * (1.0 - fb_inconsistency(ab, ba, FB_ALPHA1, a2))  # a's grid
@@ -199,7 +211,7 @@ def unseen_fields(lin_ref: Tensor, lin_a: Tensor, lin_b: Tensor, between: Tensor
     ok_a, ok_b = fb_a * match_a, fb_b * match_b
     # the reference's pixel: the match gates where it lands in a and in b
     match_ref = 0.5 * (backward_warp(match_a, subs[0]) + backward_warp(match_b, subs[1]))
-    m_ref = 0.5 * (fb_a + fb_b) * match_ref * unseen_mask(lo(lin_ref), torch.ones_like(gain))
+    m_ref = 0.5 * (fb_a + fb_b) * match_ref * unseen_mask(small_ref, torch.ones_like(gain))
     if own is not None:
         worse = (pair_agreement(code_a, code_b, *subs[:2])
                  - pair_agreement(code_a, code_b, *(resize_flow(f, small) for f in own)))

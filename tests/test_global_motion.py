@@ -1,0 +1,160 @@
+"""The global motion hypothesis: the affine fit, its inverse and crops, and where it replaces a
+bright reference's flows (hdrnet/models/global_motion.py)."""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from conftest import tiny_net
+
+from hdrnet.models.global_motion import (
+    affine_field,
+    fill_global_motion,
+    fit_affine,
+    fit_motions,
+    inverse_affine_field,
+    shift_motion,
+)
+from hdrnet.models.inputs import Ablation, Flows, Frames
+from hdrnet.models.warp import backward_warp
+from hdrnet.photometry import get_response
+
+A = torch.tensor([[[0.02, -0.01, 3.0], [0.015, 0.01, -2.0]]])  # [1, 2, 3]
+
+
+def test_fit_recovers_an_affine_motion_despite_outliers_and_masked_pixels() -> None:
+    g = torch.Generator().manual_seed(0)
+    size = (64, 96)
+    flow = affine_field(A, size) + 0.05 * torch.randn(1, 2, *size, generator=g)
+    # an independently moving object, which the robust weights must leave out ...
+    flow[..., 10:30, 20:50] += torch.tensor([9.0, -7.0]).view(1, 2, 1, 1)
+    # ... and a region the weights exclude, with garbage in it
+    flow[..., 40:, 60:] = 100.0
+    weight = torch.ones(1, 1, *size)
+    weight[..., 40:, 60:] = 0.0
+    got = fit_affine(flow[..., ::2, ::2], weight[..., ::2, ::2], step=2)
+    error = (affine_field(got, size) - affine_field(A, size)).abs().max()
+    assert float(error) < 0.1
+    # plain least squares (weights that never fall off) is pulled off by the object
+    plain = fit_affine(flow[..., ::2, ::2], weight[..., ::2, ::2], step=2, scale=1e9)
+    assert float((affine_field(plain, size) - affine_field(A, size)).abs().max()) > 0.5
+
+
+def test_the_inverse_motion_undoes_the_motion() -> None:
+    size = (48, 64)
+    fwd, back = affine_field(A, size), inverse_affine_field(A, size)
+    # p -> p + fwd(p) -> (that) + back(that) = p: back sampled where fwd lands
+    round_trip = fwd + backward_warp(back, fwd)
+    inside = round_trip[..., 8:-8, 8:-8]
+    assert float(inside.abs().max()) < 1e-4
+
+
+def test_a_crops_motion_is_the_crop_of_the_frames_motion() -> None:
+    full = affine_field(A, (40, 50))
+    crop = affine_field(shift_motion(A, 12, 7), (20, 30))
+    torch.testing.assert_close(crop, full[..., 7:27, 12:42])
+
+
+def _scene(h: int = 64, w: int = 96, v: int = 4):
+    """A bright reference (EV +1) between two dark neighbours (EV -2) of a texture moving v px
+    per frame to the left; the reference is clipped in a block in the middle. Returns the
+    linear frames (1, 3, 3, H, W), the true flows ref->a, ref->b and the clipped block."""
+    g = torch.Generator().manual_seed(1)
+    big = F.interpolate(torch.rand(1, 3, (h + 4 * v) // 4, (w + 4 * v) // 4, generator=g),
+                        size=(h + 4 * v, w + 4 * v), mode="bicubic").clamp(0.05, 1.0)
+    texture = lambda dx: big[..., 2 * v:2 * v + h, 2 * v + dx:2 * v + dx + w]  # noqa: E731
+    # ref(p) = T(p); a = frame c-1 sees T one step back: a(p - v) = T(p) -> a(q) = T(q + v)
+    # the reference stays below the clipping ramp (0.8) outside the block
+    ref, a, b = texture(0) * 0.7, texture(v) * 0.7 / 8, texture(-v) * 0.7 / 8
+    clipped = (slice(20, 44), slice(30, 66))
+    ref = ref.clone()
+    ref[..., clipped[0], clipped[1]] = 1.0  # the bright reference clips here
+    lin = torch.stack([a, ref, b], 1)
+    flow_a = torch.tensor([-float(v), 0.0]).view(1, 2, 1, 1).expand(1, 2, h, w)
+    return lin, flow_a.clone(), -flow_a, clipped
+
+
+def _own_flows(flow_a, flow_b, clipped):
+    """The true flows with zeros (guesses) in the clipped block, and their backward flows."""
+    own = []
+    for f in (flow_a, flow_b, -flow_a, -flow_b):
+        f = f.clone()
+        f[..., clipped[0], clipped[1]] = 0.0
+        own.append(f)
+    return tuple(own)
+
+
+def test_where_the_reference_is_clipped_the_affine_hypothesis_replaces_wrong_flows() -> None:
+    lin, flow_a, flow_b, clipped = _scene()
+    own = _own_flows(flow_a, flow_b, clipped)
+    motion = fit_motions(lin[:, 1], [own[0], own[1]])  # [1, 2, 2, 3]
+    torch.testing.assert_close(affine_field(motion[:, 0], (64, 96)), flow_a, atol=1e-3, rtol=0)
+    darker = torch.tensor([True])
+    out = fill_global_motion(lin[:, 1], lin[:, 0], lin[:, 2], own, motion[:, 0], motion[:, 1],
+                             darker)
+    inner = (slice(26, 38), slice(36, 60))  # inside the block, away from its blurred rim
+    torch.testing.assert_close(out[0][..., inner[0], inner[1]],
+                               flow_a[..., inner[0], inner[1]], atol=1e-3, rtol=0)
+    torch.testing.assert_close(out[1][..., inner[0], inner[1]],
+                               flow_b[..., inner[0], inner[1]], atol=1e-3, rtol=0)
+    # where the reference is well exposed nothing changes
+    for got, was in zip(out, own):
+        torch.testing.assert_close(got[..., :12, :], was[..., :12, :], atol=0, rtol=0)
+    # neighbours no darker than the reference: no fill at all
+    same = fill_global_motion(lin[:, 1], lin[:, 0], lin[:, 2], own, motion[:, 0], motion[:, 1],
+                              torch.tensor([False]))
+    assert all(s is o for s, o in zip(same, own))
+
+
+def test_a_wrong_affine_motion_is_not_picked() -> None:
+    lin, flow_a, flow_b, clipped = _scene()
+    own = (flow_a, flow_b, -flow_a, -flow_b)  # right everywhere
+    wrong = torch.tensor([[[0.0, 0.0, 5.0], [0.0, 0.0, 3.0]]])
+    out = fill_global_motion(lin[:, 1], lin[:, 0], lin[:, 2], own, wrong, -wrong,
+                             torch.tensor([True]))
+    assert all(o is w for o, w in zip(out, own))
+
+
+def test_tiles_see_the_whole_frames_motion(one_thread) -> None:
+    net = tiny_net(2)
+    lin, flow_a, flow_b, clipped = _scene(96, 192)
+    own = _own_flows(flow_a, flow_b, clipped)
+    ldr = get_response("srgb").forward(lin.clamp(0, 1))
+    ev = torch.tensor([[-2.0, 1.0, -2.0]])
+    zero = torch.zeros_like(flow_a)
+    motion = net.window_motions(lin[:, 1], [own[0], zero, own[1]])
+    flows = Flows(torch.stack([own[0], zero, own[1]], 1), torch.stack([own[2], zero, own[3]], 1),
+                  None, motion)
+    frames = Frames(ldr, lin, ev)
+    with torch.inference_mode():
+        full = net(frames, flows)
+        without = net(frames, Flows(flows.ref_to, flows.to_ref))["hdr"]
+        off = net(frames, flows, ablation=Ablation(global_motion=False))["hdr"]
+        tiled = net(frames, flows, tile=48)["hdr"]
+    # the hypothesis ran: the filled flows are the true ones inside the block
+    inner = (slice(26, 38), slice(36, 60))
+    torch.testing.assert_close(full["flow_ref_to"][:, 0, :, inner[0], inner[1]],
+                               flow_a[..., inner[0], inner[1]], atol=1e-3, rtol=0)
+    assert float((full["hdr"] - without).abs().max()) > 1e-3
+    torch.testing.assert_close(off, without, atol=0, rtol=0)
+    rel = float(((tiled - full["hdr"]).abs() / full["hdr"].abs().clamp_min(0.01)).max())
+    assert rel <= 1e-3
+
+
+def test_the_network_fits_motions_only_when_configured() -> None:
+    net = tiny_net(2)
+    lin, *_ = _scene(64, 64)
+    ldr = get_response("srgb").forward(lin.clamp(0, 1))
+    frames = Frames(ldr, lin, torch.tensor([[-2.0, 1.0, -2.0]]))
+    with torch.no_grad():
+        flows, _ = net.window_flows(frames)
+        assert flows.motion is not None and flows.motion.shape == (1, 3, 2, 3)
+        off, _ = net.window_flows(frames, ablation=Ablation(global_motion=False))
+        assert off.motion is None
+
+
+def test_the_shipped_2_exposure_model_runs_it_and_the_3_exposure_model_does_not() -> None:
+    from hdrnet.inference import load_model
+
+    assert load_model(None, 2).global_motion
+    assert not load_model(None, 3).global_motion
