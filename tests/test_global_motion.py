@@ -158,3 +158,28 @@ def test_the_shipped_2_exposure_model_runs_it_and_the_3_exposure_model_does_not(
 
     assert load_model(None, 2).global_motion
     assert not load_model(None, 3).global_motion
+
+
+def test_the_global_candidate_mends_a_region_the_search_got_wrong() -> None:
+    from hdrnet.models.global_motion import with_global_candidate
+
+    g = torch.Generator().manual_seed(3)
+    h, w, v = 64, 96, 5
+    big = F.interpolate(torch.rand(1, 3, h // 4 + 4, w // 4 + 4, generator=g),
+                        size=(h + 16, w + 16), mode="bicubic").clamp(0, 1)
+    a, b = big[..., 8:8 + h, 8:8 + w], big[..., 8:8 + h, 8 + v:8 + v + w]  # b(q) = a(q + v)
+    imgs = torch.cat([a, b], 0)
+    true = torch.zeros(2, 2, h, w)
+    true[0, 0], true[1, 0] = -v, v  # a->b, b->a
+    flow = true.clone()
+    flow[..., 20:40, 30:60] = 0.0  # a region the search got wrong as a whole
+    out = with_global_candidate(imgs, flow)
+    inside = (..., slice(24, 36), slice(36, 54))
+    # the robust fit, not quite blind to the wrong region: within 0.05 px
+    torch.testing.assert_close(out[inside], true[inside], atol=0.05, rtol=0)
+    # where the flow was right it stays exactly as it was
+    torch.testing.assert_close(out[..., :16, :], flow[..., :16, :], atol=0, rtol=0)
+    # gradients reach the flow it started from
+    start = flow.clone().requires_grad_(True)
+    with_global_candidate(imgs, start).sum().backward()
+    torch.testing.assert_close(start.grad, torch.ones_like(start))

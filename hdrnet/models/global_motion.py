@@ -16,6 +16,10 @@ better by :data:`MARGIN`, agree well in absolute terms (:data:`AGREE_MAX`), and 
 inside the frame. The neighbours' backward flows at the same pixels become the affine motion's
 exact inverse, so the occlusion test passes there.
 
+The same fit serves the flow search everywhere else (:func:`with_global_candidate`): after the
+local search, each pixel of a pair's flow takes the flow's own affine fit where that matches
+the exposure-matched frames better, as patch searches try a global candidate.
+
 Nothing here has weights. The choice is a hard mask computed without gradients; the training
 gradients reach the own flows wherever they are kept.
 """
@@ -26,7 +30,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
-from hdrnet.models.hypotheses import box_difference
+from hdrnet.models.hypotheses import box_difference, select_flows
 from hdrnet.models.occlusion import out_of_frame
 from hdrnet.models.unseen import downsampled, grid_size, unseen_mask
 from hdrnet.models.warp import backward_warp, resize_flow
@@ -34,7 +38,7 @@ from hdrnet.photometry import CANONICAL
 
 __all__ = ["fit_affine", "fit_motions", "affine_field", "inverse_motion",
            "inverse_affine_field", "shift_motion",
-           "fill_global_motion", "FIT_CLIPPED_MAX", "MARGIN", "AGREE_MAX"]
+           "with_global_candidate", "fill_global_motion", "FIT_CLIPPED_MAX", "MARGIN", "AGREE_MAX"]
 
 #: the fit reads pixels whose :func:`~hdrnet.models.unseen.unseen_mask` is below this (well
 #: exposed, away from the clipped regions' blurred rims)
@@ -144,6 +148,24 @@ def shift_motion(motion: Tensor, x0: int, y0: int) -> Tensor:
     offset = motion[..., :2] @ torch.tensor([float(x0), float(y0)], dtype=motion.dtype,
                                             device=motion.device)
     return torch.cat([motion[..., :2], motion[..., 2:] + offset[..., None]], -1)
+
+
+def with_global_candidate(imgs: Tensor, flow: Tensor) -> Tensor:
+    """``flow`` replaced by its own affine fit (:func:`fit_affine`, every pixel counted, the
+    robust weights leaving independent motion out) wherever that fit's warp matches better
+    (:func:`~hdrnet.models.hypotheses.select_flows`: strictly lower box error): the global
+    candidate a patch search ends with, for regions the search got wrong as a whole.
+
+    Args:
+        imgs: (2B, 3, h, w) the pair's flow inputs (rows a, then b); flow: (2B, 2, h, w) on
+            the same grid (a->b rows, then b->a), each row fitted on its own.
+    """
+    with torch.no_grad():
+        found = flow.detach()
+        samples = found[..., ::FIT_STEP, ::FIT_STEP]
+        motion = fit_affine(samples, torch.ones_like(samples[:, :1]), FIT_STEP, FIT_SCALE)
+        chosen = select_flows(imgs, [found, affine_field(motion, tuple(found.shape[-2:]))])
+    return flow + (chosen - found)  # gradients reach the flow it started from
 
 
 def fill_global_motion(ref: Tensor, lin_a: Tensor, lin_b: Tensor, flows: tuple[Tensor, ...],

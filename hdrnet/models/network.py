@@ -19,7 +19,7 @@ from torch import Tensor, nn
 from hdrnet.cycle import frames_per_sample, group_offsets
 from hdrnet.models.candidates import merge_candidates
 from hdrnet.models.flow_net import MultiExposureFlowNet
-from hdrnet.models.global_motion import fill_global_motion, fit_motions
+from hdrnet.models.global_motion import fill_global_motion, fit_motions, with_global_candidate
 from hdrnet.models.heads import MergeHead, RefineHead
 from hdrnet.models.hypotheses import refine_flows, select_flows
 from hdrnet.models.inputs import (
@@ -36,12 +36,7 @@ from hdrnet.models.inputs import (
 )
 from hdrnet.models.layers import crop_to, downsample, pad_to_multiple
 from hdrnet.models.occlusion import fb_tolerance, fill_occlusions, warp_with_mask
-from hdrnet.models.unseen import (
-    NEIGHBOUR_SEARCH_ROUNDS,
-    downsampled,
-    fill_unseen,
-    unseen_fields,
-)
+from hdrnet.models.unseen import NEIGHBOUR_SEARCH_ROUNDS, downsampled, fill_unseen, unseen_fields
 from hdrnet.models.warp import resize_flow
 from hdrnet.photometry import CANONICAL, match_gains
 
@@ -83,9 +78,10 @@ class HDRNet(nn.Module):
             without it.
         local_search: refine the flow by block matching within ±2 px, coarse to fine, and
             densify it (:func:`hdrnet.models.hypotheses.refine_flows`); no parameters.
-        global_motion: where a bright reference is clipped, try an affine fit of each of its
-            flows over the whole frame instead, where the two darker neighbours agree better
-            with it (:mod:`hdrnet.models.global_motion`); no parameters.
+        global_motion: affine fits of the flows as hypotheses (:mod:`hdrnet.models.global_motion`):
+            after the local search, a pair's flow takes its own fit where that matches better;
+            where a bright reference is clipped, each of its flows takes its fit over the
+            whole frame where the two darker neighbours agree better with it; no parameters.
 
     These are the network's configuration (saved with its weights); a call switches parts off
     for itself with ``forward(..., ablation=Ablation(...))``, the learned merge included, and
@@ -225,6 +221,8 @@ class HDRNet(nn.Module):
                    **({} if ablation.variational else {"variational": False}),
                    **({} if rounds is None else {"rounds": rounds})}
             chosen = refine_flows(small, resize_flow(chosen, small.shape[-2:]), **off)
+            if self.fits_motion(ablation):
+                chosen = with_global_candidate(small, chosen)
         flow = chosen if on_grid else self.flow_to_frame(chosen, size, flow_scale)
         full = [crop_to(resize_flow(p, padded), size) for p in pyramid] if levels else []
         b = lin_a.shape[0]
