@@ -183,3 +183,14 @@ def test_the_global_candidate_mends_a_region_the_search_got_wrong() -> None:
     start = flow.clone().requires_grad_(True)
     with_global_candidate(imgs, start).sum().backward()
     torch.testing.assert_close(start.grad, torch.ones_like(start))
+
+
+def test_half_precision_motions_still_give_pixel_accurate_fields() -> None:
+    motion = torch.tensor([[[0.01, 0.002, 7.25], [-0.003, 0.004, 1.5]]])
+    size = (1080, 1920)
+    want = affine_field(motion, size)
+    for dtype in (torch.bfloat16, torch.float16):
+        got = affine_field(motion.to(dtype), size)
+        assert got.dtype == torch.float32
+        # only the parameters' own rounding, not the coordinates'
+        assert float((got - want).abs().max()) < 0.25

@@ -75,7 +75,8 @@ def fit_affine(flow: Tensor, weight: Tensor, step: int = 1, scale: float = FIT_S
         step: the samples' spacing in pixels.
         scale: the Cauchy weights' scale in pixels.
     """
-    with torch.no_grad():
+    # float64, and outside any autocast region (a matmul there would run in half precision)
+    with torch.no_grad(), torch.autocast(flow.device.type, enabled=False):
         f = flow.double()
         w0 = weight.double().flatten(1)  # [B, P]
         h, w = f.shape[-2:]
@@ -95,7 +96,7 @@ def fit_affine(flow: Tensor, weight: Tensor, step: int = 1, scale: float = FIT_S
             motion = torch.where(ok[:, None, None], solved, motion)
             residual = (x @ motion - target).norm(dim=-1)  # [B, P]
             wt = w0 / (1.0 + (residual / scale) ** 2)
-        return motion.transpose(1, 2).to(flow.dtype)
+        return motion.transpose(1, 2).to(_at_least_float32(flow.dtype))
 
 
 def fit_motions(ref: Tensor, ref_to: list[Tensor], grid: int = 1) -> Tensor:
@@ -118,10 +119,16 @@ def fit_motions(ref: Tensor, ref_to: list[Tensor], grid: int = 1) -> Tensor:
                                        weight, step, FIT_SCALE * grid) for f in ref_to], 1)
 
 
+def _at_least_float32(dtype: torch.dtype) -> torch.dtype:
+    """Pixel coordinates need float32: a half-precision 1919 is off by a pixel."""
+    return torch.promote_types(dtype, torch.float32)
+
+
 def affine_field(motion: Tensor, size: tuple[int, int]) -> Tensor:
     """The flow (B, 2, H, W) of affine motions (B, 2, 3) over a frame of ``size``: each
-    channel an outer sum of a row and a column, one full-resolution pass."""
+    channel an outer sum of a row and a column, one full-resolution pass (at least float32)."""
     h, w = size
+    motion = motion.to(_at_least_float32(motion.dtype))
     xs = torch.arange(w, dtype=motion.dtype, device=motion.device)
     ys = torch.arange(h, dtype=motion.dtype, device=motion.device)
     rows = motion[..., 0, None] * xs  # [B, 2, W]
@@ -132,10 +139,13 @@ def affine_field(motion: Tensor, size: tuple[int, int]) -> Tensor:
 def inverse_motion(motion: Tensor) -> Tensor:
     """Affine motions (B, 2, 3) whose field is the backward flow of ``motion``'s: at q, the
     p - q with p + A @ [p, 1] = q, i.e. (M⁻¹ - I) q - M⁻¹ t for M = I + A[:, :2]."""
+    m = motion.double()
+    det = (1.0 + m[:, 0, 0]) * (1.0 + m[:, 1, 1]) - m[:, 0, 1] * m[:, 1, 0]
+    inv = torch.stack([torch.stack([1.0 + m[:, 1, 1], -m[:, 0, 1]], -1),
+                       torch.stack([-m[:, 1, 0], 1.0 + m[:, 0, 0]], -1)], -2) / det[:, None, None]
     eye = torch.eye(2, dtype=torch.float64, device=motion.device)
-    inv = torch.linalg.inv(motion[:, :, :2].double() + eye)  # [B, 2, 2]
-    t = motion[:, :, 2:].double()
-    return torch.cat([inv - eye, -(inv @ t)], -1).to(motion.dtype)
+    shift = -(inv * m[:, None, :, 2]).sum(-1, keepdim=True)  # -M⁻¹ t, elementwise (no matmul)
+    return torch.cat([inv - eye, shift], -1).to(_at_least_float32(motion.dtype))
 
 
 def inverse_affine_field(motion: Tensor, size: tuple[int, int]) -> Tensor:
@@ -145,9 +155,8 @@ def inverse_affine_field(motion: Tensor, size: tuple[int, int]) -> Tensor:
 
 def shift_motion(motion: Tensor, x0: int, y0: int) -> Tensor:
     """Affine motions (..., 2, 3) in the coordinates of a crop whose origin is (x0, y0)."""
-    offset = motion[..., :2] @ torch.tensor([float(x0), float(y0)], dtype=motion.dtype,
-                                            device=motion.device)
-    return torch.cat([motion[..., :2], motion[..., 2:] + offset[..., None]], -1)
+    offset = motion[..., 0:1] * float(x0) + motion[..., 1:2] * float(y0)  # elementwise
+    return torch.cat([motion[..., :2], motion[..., 2:] + offset], -1)
 
 
 def with_global_candidate(imgs: Tensor, flow: Tensor) -> Tensor:
@@ -164,7 +173,8 @@ def with_global_candidate(imgs: Tensor, flow: Tensor) -> Tensor:
         found = flow.detach()
         samples = found[..., ::FIT_STEP, ::FIT_STEP]
         motion = fit_affine(samples, torch.ones_like(samples[:, :1]), FIT_STEP, FIT_SCALE)
-        chosen = select_flows(imgs, [found, affine_field(motion, tuple(found.shape[-2:]))])
+        fit = affine_field(motion, tuple(found.shape[-2:])).to(found.dtype)
+        chosen = select_flows(imgs, [found, fit])
     return flow + (chosen - found)  # gradients reach the flow it started from
 
 
@@ -193,7 +203,7 @@ def fill_global_motion(ref: Tensor, lin_a: Tensor, lin_b: Tensor, flows: tuple[T
     small = grid_size(size, scale)
     small_ref, small_a, small_b = small_images or downsampled((ref, lin_a, lin_b), scale)
     fa, fb, fa_back, fb_back = flows
-    ga, gb = affine_field(motion_a, size), affine_field(motion_b, size)
+    ga, gb = affine_field(motion_a, size).to(fa.dtype), affine_field(motion_b, size).to(fa.dtype)
     with torch.no_grad():
         ga_s, gb_s = resize_flow(ga, small), resize_flow(gb, small)
         fa_s, fb_s = resize_flow(fa.detach(), small), resize_flow(fb.detach(), small)
@@ -207,7 +217,8 @@ def fill_global_motion(ref: Tensor, lin_a: Tensor, lin_b: Tensor, flows: tuple[T
         pick = pick * (1.0 - out_of_frame(ga_s)) * (1.0 - out_of_frame(gb_s))
         if not bool(pick.amax() > 0):
             return flows
-        ia, ib = inverse_affine_field(motion_a, size), inverse_affine_field(motion_b, size)
+        ia = inverse_affine_field(motion_a, size).to(fa.dtype)
+        ib = inverse_affine_field(motion_b, size).to(fa.dtype)
         # the same pixels on each neighbour's grid: where the inverse motion lands in the pick
         masks = [pick, backward_warp(pick, resize_flow(ia, small)),
                  backward_warp(pick, resize_flow(ib, small))]

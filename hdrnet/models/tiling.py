@@ -25,7 +25,6 @@ from __future__ import annotations
 import math
 from typing import TYPE_CHECKING, Iterator
 
-import torch
 from torch import Tensor
 
 from hdrnet.models.inputs import Ablation, Flows, Frames, Scales
@@ -138,9 +137,9 @@ def reconstruct_tiled(net: HDRNet, frames: Frames, flows: Flows, tile: int | Non
         # where the warps of this region read: its largest displacement, both axes
         reach = max(float(f[..., cy0:cy1, cx0:cx1].abs().amax()) for f in flows.fields())
         if flows.motion is not None:  # the affine hypothesis, largest at a corner
-            corners = torch.tensor([[x, y, 1.0] for x in (cx0, cx1 - 1) for y in (cy0, cy1 - 1)],
-                                   dtype=flows.motion.dtype, device=flows.motion.device)
-            reach = max(reach, float((flows.motion @ corners.T).abs().amax()))
+            m = flows.motion
+            reach = max(reach, *(float((m[..., 0] * x + m[..., 1] * y + m[..., 2]).abs().amax())
+                                 for x in (cx0, cx1 - 1) for y in (cy0, cy1 - 1)))
         reach = max(math.ceil(reach) + WARP_SUPPORT, 0)
         cy0, cy1 = max(cy0 - reach, 0), min(cy1 + reach, h)
         cx0, cx1 = max(cx0 - reach, 0), min(cx1 + reach, w)
