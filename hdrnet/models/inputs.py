@@ -194,8 +194,9 @@ class Ablation:
             (:func:`hdrnet.models.hypotheses.propagate`).
         variational: the local search ends with a variational refinement on its finest grid
             (:func:`hdrnet.models.hypotheses.variational_refine`).
-        global_motion: an affine fit of each flow as a second hypothesis where the reference
-            is clipped (:mod:`hdrnet.models.global_motion`).
+        global_motion: affine fits of the flows as hypotheses: a pair flow's own fit as a
+            candidate after the local search, and each reference flow's fit where a bright
+            reference is clipped (:mod:`hdrnet.models.global_motion`).
     """
 
     unseen_fill: bool = True

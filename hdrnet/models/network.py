@@ -415,35 +415,30 @@ class HDRNet(nn.Module):
         # only darker neighbours see what the clipped reference cannot; brighter ones clip in
         # the same places, so their flow is no better there (and nothing is filled)
         darker = ev_k < ev_ref.repeat(k)  # [kB]
-        filled = False
-        grid = self.flow_scale * scales.flow
-        small: list[tuple[Tensor, ...]] = []  # the fills' images on the flow grid, made once
-
-        def small_images() -> tuple[Tensor, ...]:
-            if not small:
-                small.append(downsampled((rep(ref), grp(lin, ia), grp(lin, ib)), grid))
-            return small[0]
-
-        if flows.between is not None and self.fills_unseen(ablation) and bool(darker.any()):
+        grid, any_darker = self.flow_scale * scales.flow, bool(darker.any())
+        fill_unseen_here = flows.between is not None and self.fills_unseen(ablation) and any_darker
+        fill_motion_here = flows.motion is not None and self.fits_motion(ablation) and any_darker
+        # both fills test on the flow grid: its images, made once
+        small = (downsampled((rep(ref), grp(lin, ia), grp(lin, ib)), grid)
+                 if fill_unseen_here or fill_motion_here else None)
+        if fill_unseen_here:
             between = flows.between.transpose(0, 1).reshape(k * b, 2, 2, *ref.shape[-2:])
             frac = torch.tensor([(c - i) / self.num_exposures for i in ia], dtype=ref.dtype,
                                 device=ref.device).repeat_interleave(b)  # d / K per row
             gain = torch.exp2((ev_ref.repeat(k) - ev_k).clamp_min(0.0))  # a, b matched to ref
             subs, (m_ref, m_a, m_b) = unseen_fields(
                 rep(ref), grp(lin, ia), grp(lin, ib), between, frac, darker,
-                gain, scale=grid, own=(fa, fb), small_images=small_images())
+                gain, scale=grid, own=(fa, fb), small_images=small)
             fa, fb = fill_unseen(fa, subs[0], m_ref), fill_unseen(fb, subs[1], m_ref)
             fa_back, fb_back = fill_unseen(fa_back, subs[2], m_a), fill_unseen(fb_back, subs[3], m_b)
-            filled = True
-        if flows.motion is not None and self.fits_motion(ablation) and bool(darker.any()):
+        if fill_motion_here:
             # where the reference is clipped, an affine fit of each flow where the darker
             # neighbours agree better with it
             fa, fb, fa_back, fb_back = fill_global_motion(
                 rep(ref), grp(lin, ia), grp(lin, ib), (fa, fb, fa_back, fb_back),
                 grp_motion(flows.motion, ia), grp_motion(flows.motion, ib), darker,
-                scale=grid, small_images=small_images())
-            filled = True
-        if filled and intermediates:  # the filled flows, for the caller (window tensors)
+                scale=grid, small_images=small)
+        if small is not None and intermediates:  # the filled flows, for the caller (window tensors)
             flow_ref_to, flow_to_ref = flow_ref_to.clone(), flow_to_ref.clone()
             for g, (i, j) in enumerate(zip(ia, ib)):
                 rows = slice(g * b, (g + 1) * b)
