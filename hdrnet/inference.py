@@ -268,7 +268,7 @@ class Reconstructor:
                     between = torch.stack([torch.stack([
                         self.net.flow_to_frame(f, size, flow_scale) for f in self._between_flows(
                             a, b, frame_cache, flow_cache, flow_scale)], 1) for a, b in groups], 1)
-                # the global motion hypothesis's affine fits, over the whole frame (before any
+                # the global motion hypothesis's fits, over the whole frame (before any
                 # tiling), needed only where some neighbour is darker than the reference
                 motion = None
                 if self.net.fits_motion() and any(evs[i] < evs[n] for i in idx):

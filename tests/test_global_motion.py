@@ -3,56 +3,92 @@ bright reference's flows (hdrnet/models/global_motion.py)."""
 
 from __future__ import annotations
 
+import math
+
+import pytest
 import torch
 import torch.nn.functional as F
 from conftest import tiny_net
+from torch import Tensor
 
 from hdrnet.models.global_motion import (
-    affine_field,
     fill_global_motion,
-    fit_affine,
+    fit_homography,
     fit_motions,
-    inverse_affine_field,
-    shift_motion,
+    inverse_homography,
+    largest_displacement,
+    motion_field,
+    shift_homography,
 )
 from hdrnet.models.inputs import Ablation, Flows, Frames
 from hdrnet.models.warp import backward_warp
 from hdrnet.photometry import get_response
 
-A = torch.tensor([[[0.02, -0.01, 3.0], [0.015, 0.01, -2.0]]])  # [1, 2, 3]
+#: an affine motion (last row 0, 0, 1) and a camera turning by 0.1 rad about its vertical
+#: axis (focal length 80 px, principal point at (48, 32)): H = K R K^-1
+AFFINE = torch.tensor([[[1.02, -0.01, 3.0], [0.015, 1.01, -2.0], [0.0, 0.0, 1.0]]])
+
+
+def _turning_camera(angle: float = 0.1, f: float = 80.0, c=(48.0, 32.0)) -> Tensor:
+    k = torch.tensor([[f, 0.0, c[0]], [0.0, f, c[1]], [0.0, 0.0, 1.0]], dtype=torch.float64)
+    cos, sin = math.cos(angle), math.sin(angle)
+    r = torch.tensor([[cos, 0.0, sin], [0.0, 1.0, 0.0], [-sin, 0.0, cos]], dtype=torch.float64)
+    hom = k @ r @ torch.linalg.inv(k)
+    return (hom / hom[2, 2]).float()[None]
 
 
 def test_fit_recovers_an_affine_motion_despite_outliers_and_masked_pixels() -> None:
     g = torch.Generator().manual_seed(0)
     size = (64, 96)
-    flow = affine_field(A, size) + 0.05 * torch.randn(1, 2, *size, generator=g)
+    flow = motion_field(AFFINE, size) + 0.05 * torch.randn(1, 2, *size, generator=g)
     # an independently moving object, which the robust weights must leave out ...
     flow[..., 10:30, 20:50] += torch.tensor([9.0, -7.0]).view(1, 2, 1, 1)
     # ... and a region the weights exclude, with garbage in it
     flow[..., 40:, 60:] = 100.0
     weight = torch.ones(1, 1, *size)
     weight[..., 40:, 60:] = 0.0
-    got = fit_affine(flow[..., ::2, ::2], weight[..., ::2, ::2], step=2)
-    error = (affine_field(got, size) - affine_field(A, size)).abs().max()
+    got = fit_homography(flow[..., ::2, ::2], weight[..., ::2, ::2], step=2)
+    error = (motion_field(got, size) - motion_field(AFFINE, size)).abs().max()
     assert float(error) < 0.1
+    # the projective terms would only fit the noise: the fit stays affine
+    torch.testing.assert_close(got[0, 2], torch.tensor([0.0, 0.0, 1.0]), atol=0, rtol=0)
     # plain least squares (weights that never fall off) is pulled off by the object
-    plain = fit_affine(flow[..., ::2, ::2], weight[..., ::2, ::2], step=2, scale=1e9)
-    assert float((affine_field(plain, size) - affine_field(A, size)).abs().max()) > 0.5
+    plain = fit_homography(flow[..., ::2, ::2], weight[..., ::2, ::2], step=2, scale=1e9)
+    assert float((motion_field(plain, size) - motion_field(AFFINE, size)).abs().max()) > 0.5
 
 
-def test_the_inverse_motion_undoes_the_motion() -> None:
+def test_fit_recovers_a_turning_camera_that_no_affine_motion_explains() -> None:
+    size = (64, 96)
+    hom = _turning_camera()
+    flow = motion_field(hom, size)
+    assert float(flow.abs().max()) > 8.0
+    got = fit_homography(flow[..., ::2, ::2], torch.ones(1, 1, 32, 48), step=2)
+    assert float((motion_field(got, size) - flow).abs().max()) < 0.02
+    # the best affine motion (the same fit with the projective row held at 0, 0, 1) cannot
+    fitted = torch.linalg.lstsq(
+        torch.stack([torch.arange(96.0).repeat(64), torch.arange(64.0).repeat_interleave(96),
+                     torch.ones(64 * 96)], 1).double(),
+        flow.flatten(2)[0].T.double()).solution.T.float()
+    affine = torch.cat([fitted + torch.eye(2, 3), torch.tensor([[0.0, 0.0, 1.0]])])[None]
+    assert float((motion_field(affine, size) - flow).abs().max()) > 0.5
+
+
+def test_the_inverse_homography_undoes_the_motion() -> None:
     size = (48, 64)
-    fwd, back = affine_field(A, size), inverse_affine_field(A, size)
-    # p -> p + fwd(p) -> (that) + back(that) = p: back sampled where fwd lands
-    round_trip = fwd + backward_warp(back, fwd)
-    inside = round_trip[..., 8:-8, 8:-8]
-    assert float(inside.abs().max()) < 1e-4
+    for hom in (AFFINE, _turning_camera()):
+        fwd, back = motion_field(hom, size), motion_field(inverse_homography(hom), size)
+        # p -> p + fwd(p) -> (that) + back(that) = p: back sampled where fwd lands
+        round_trip = fwd + backward_warp(back, fwd)
+        assert float(round_trip[..., 10:-10, 16:-16].abs().max()) < 1e-3
 
 
 def test_a_crops_motion_is_the_crop_of_the_frames_motion() -> None:
-    full = affine_field(A, (40, 50))
-    crop = affine_field(shift_motion(A, 12, 7), (20, 30))
-    torch.testing.assert_close(crop, full[..., 7:27, 12:42])
+    for hom in (AFFINE, _turning_camera()):
+        full = motion_field(hom, (40, 50))
+        crop = motion_field(shift_homography(hom, 12, 7), (20, 30))
+        torch.testing.assert_close(crop, full[..., 7:27, 12:42], atol=1e-4, rtol=0)
+        assert largest_displacement(hom, (7, 27, 12, 42)) == pytest.approx(
+            float(full[..., 7:27, 12:42].abs().max()), rel=0.05)
 
 
 def _scene(h: int = 64, w: int = 96, v: int = 4):
@@ -88,7 +124,7 @@ def test_where_the_reference_is_clipped_the_affine_hypothesis_replaces_wrong_flo
     lin, flow_a, flow_b, clipped = _scene()
     own = _own_flows(flow_a, flow_b, clipped)
     motion = fit_motions(lin[:, 1], [own[0], own[1]])  # [1, 2, 2, 3]
-    torch.testing.assert_close(affine_field(motion[:, 0], (64, 96)), flow_a, atol=1e-3, rtol=0)
+    torch.testing.assert_close(motion_field(motion[:, 0], (64, 96)), flow_a, atol=1e-3, rtol=0)
     darker = torch.tensor([True])
     out = fill_global_motion(lin[:, 1], lin[:, 0], lin[:, 2], own, motion[:, 0], motion[:, 1],
                              darker)
@@ -109,9 +145,9 @@ def test_where_the_reference_is_clipped_the_affine_hypothesis_replaces_wrong_flo
 def test_a_wrong_affine_motion_is_not_picked() -> None:
     lin, flow_a, flow_b, clipped = _scene()
     own = (flow_a, flow_b, -flow_a, -flow_b)  # right everywhere
-    wrong = torch.tensor([[[0.0, 0.0, 5.0], [0.0, 0.0, 3.0]]])
-    out = fill_global_motion(lin[:, 1], lin[:, 0], lin[:, 2], own, wrong, -wrong,
-                             torch.tensor([True]))
+    wrong = torch.tensor([[[1.0, 0.0, 5.0], [0.0, 1.0, 3.0], [0.0, 0.0, 1.0]]])
+    out = fill_global_motion(lin[:, 1], lin[:, 0], lin[:, 2], own, wrong,
+                             inverse_homography(wrong), torch.tensor([True]))
     assert all(o is w for o, w in zip(out, own))
 
 
@@ -148,7 +184,7 @@ def test_the_network_fits_motions_only_when_configured() -> None:
     frames = Frames(ldr, lin, torch.tensor([[-2.0, 1.0, -2.0]]))
     with torch.no_grad():
         flows, _ = net.window_flows(frames)
-        assert flows.motion is not None and flows.motion.shape == (1, 3, 2, 3)
+        assert flows.motion is not None and flows.motion.shape == (1, 3, 3, 3)
         off, _ = net.window_flows(frames, ablation=Ablation(global_motion=False))
         assert off.motion is None
 
@@ -177,20 +213,24 @@ def test_the_global_candidate_mends_a_region_the_search_got_wrong() -> None:
     inside = (..., slice(24, 36), slice(36, 54))
     # the robust fit, not quite blind to the wrong region: within 0.05 px
     torch.testing.assert_close(out[inside], true[inside], atol=0.05, rtol=0)
-    # where the flow was right it stays exactly as it was
-    torch.testing.assert_close(out[..., :16, :], flow[..., :16, :], atol=0, rtol=0)
+    # where the flow was right it stays right (taken over only where the fit, within 0.05 px
+    # of it, happens to match a little better)
+    torch.testing.assert_close(out[..., :16, :], flow[..., :16, :], atol=0.05, rtol=0)
     # gradients reach the flow it started from
     start = flow.clone().requires_grad_(True)
     with_global_candidate(imgs, start).sum().backward()
     torch.testing.assert_close(start.grad, torch.ones_like(start))
 
 
-def test_half_precision_motions_still_give_pixel_accurate_fields() -> None:
-    motion = torch.tensor([[[0.01, 0.002, 7.25], [-0.003, 0.004, 1.5]]])
+def test_fits_of_half_precision_flows_are_float32_homographies() -> None:
+    hom = torch.tensor([[[1.01, 0.002, 7.25], [-0.003, 1.004, 1.5], [0.0, 0.0, 1.0]]])
     size = (1080, 1920)
-    want = affine_field(motion, size)
+    want = motion_field(hom, size)
+    step = 16
     for dtype in (torch.bfloat16, torch.float16):
-        got = affine_field(motion.to(dtype), size)
+        got = fit_homography(want[..., ::step, ::step].to(dtype),
+                             torch.ones(1, 1, 68, 120), step)
+        # a half-precision 1.01 is off by 0.4 %, 8 px across a 1080p frame: fits stay float32
         assert got.dtype == torch.float32
-        # only the parameters' own rounding, not the coordinates'
-        assert float((got - want).abs().max()) < 0.25
+        # only the samples' own rounding (|flow| < 27 px: bf16 steps of 1/8 px) remains
+        assert float((motion_field(got, size) - want).abs().max()) < 0.15

@@ -4,20 +4,21 @@ Where the reference is clipped, its flows are guesses: the search finds nothing 
 and carries motion in from the surroundings, and the unseen fill's neighbour flow, over twice
 the per-frame motion, is often wrong at fast motion (:mod:`hdrnet.models.unseen`). Much of a
 clipped region moves as the camera does, though (the sky, lamps and windows of a panning shot).
-So each reference -> neighbour flow gets a second hypothesis: one affine motion, fitted to that
-flow where the reference is well exposed (:func:`fit_affine`, robust least squares over the
-whole frame, before any tiling).
+So each reference -> neighbour flow gets a second hypothesis: one homography (the motion of a
+camera that turns and moves across a distant scene; affine motion is a special case), fitted
+to that flow where the reference is well exposed (:func:`fit_homography`, robust least squares
+over the whole frame, before any tiling).
 
 The two darker neighbours of the missing exposure decide between the hypotheses, as the unseen
 fill's agreement test does: they share one exposure and see what the reference cannot, and the
-right pair of flows makes them agree once warped onto the reference. The affine pair replaces
+right pair of flows makes them agree once warped onto the reference. The fitted pair replaces
 the reference's own flows where the reference is clipped and the warped neighbours agree
 better by :data:`MARGIN`, agree well in absolute terms (:data:`AGREE_MAX`), and both warps stay
-inside the frame. The neighbours' backward flows at the same pixels become the affine motion's
+inside the frame. The neighbours' backward flows at the same pixels become the homography's
 exact inverse, so the occlusion test passes there.
 
 The same fit serves the flow search everywhere else (:func:`with_global_candidate`): after the
-local search, each pixel of a pair's flow takes the flow's own affine fit where that matches
+local search, each pixel of a pair's flow takes the flow's own fit where that matches
 the exposure-matched frames better, as patch searches try a global candidate.
 
 Nothing here has weights. The choice is a hard mask computed without gradients; the training
@@ -36,9 +37,9 @@ from hdrnet.models.unseen import downsampled, grid_size, unseen_mask
 from hdrnet.models.warp import backward_warp, resize_flow
 from hdrnet.photometry import CANONICAL
 
-__all__ = ["fit_affine", "fit_motions", "affine_field", "inverse_motion",
-           "inverse_affine_field", "shift_motion",
-           "with_global_candidate", "fill_global_motion", "FIT_CLIPPED_MAX", "MARGIN", "AGREE_MAX"]
+__all__ = ["fit_homography", "fit_motions", "motion_field", "inverse_homography",
+           "shift_homography", "largest_displacement", "with_global_candidate",
+           "fill_global_motion", "FIT_CLIPPED_MAX", "MARGIN", "AGREE_MAX"]
 
 #: the fit reads pixels whose :func:`~hdrnet.models.unseen.unseen_mask` is below this (well
 #: exposed, away from the clipped regions' blurred rims)
@@ -51,10 +52,13 @@ FIT_STEP = 4
 #: moving objects fall out of it)
 FIT_ROUNDS = 5
 FIT_SCALE = 1.0
+#: the projective terms of a homography are kept only where its robust cost is below this
+#: fraction of the affine fit's (:func:`fit_homography`)
+PROJECTIVE_GAIN = 0.7
 #: fewer weighted samples than this: no fit (the motion stays zero, which the test below may
 #: still pick where the scene is static)
 FIT_MIN_WEIGHT = 20.0
-#: the affine pair must make the two warped neighbours agree better than the own flows by
+#: the fitted pair must make the two warped neighbours agree better than the own flows by
 #: this much (box-averaged mean absolute code difference) ...
 MARGIN = 0.002
 #: ... and agree within this, absolutely. 2 exposures, photo windows, PSNR-T / PSNR-L, slow
@@ -64,9 +68,15 @@ MARGIN = 0.002
 AGREE_MAX = 0.05
 
 
-def fit_affine(flow: Tensor, weight: Tensor, step: int = 1, scale: float = FIT_SCALE) -> Tensor:
-    """Affine motions (B, 2, 3), ``flow(x, y) ~ A @ [x, y, 1]`` in pixel coordinates, fitted by
-    reweighted least squares (Cauchy weights) to samples of a flow.
+def fit_homography(flow: Tensor, weight: Tensor, step: int = 1,
+                   scale: float = FIT_SCALE) -> Tensor:
+    """Homographies (B, 3, 3) H with p + flow(p) ~ H [p, 1] in pixel coordinates, fitted by
+    reweighted least squares (the linear DLT equations in normalised coordinates, Cauchy
+    weights of the geometric residual) to samples of a flow. An affine motion is the special
+    case with last row [0, 0, 1]; a camera that turns about its centre moves the image by a
+    homography, which an affine fit misses by about a tenth of the motion at a 60° field of
+    view. Where the samples are too few, or the fit would fold the frame (its denominator
+    leaves [0.5, 2] at the frame's corners), the identity (no motion).
 
     Args:
         flow: (B, 2, h, w) samples of a flow in pixels, taken every ``step`` pixels from
@@ -77,32 +87,59 @@ def fit_affine(flow: Tensor, weight: Tensor, step: int = 1, scale: float = FIT_S
     """
     # float64, and outside any autocast region (a matmul there would run in half precision)
     with torch.no_grad(), torch.autocast(flow.device.type, enabled=False):
-        f = flow.double()
-        w0 = weight.double().flatten(1)  # [B, P]
-        h, w = f.shape[-2:]
-        ys = torch.arange(h, dtype=torch.float64, device=flow.device) * step
-        xs = torch.arange(w, dtype=torch.float64, device=flow.device) * step
-        yy, xx = torch.meshgrid(ys, xs, indexing="ij")
-        x = torch.stack([xx.flatten(), yy.flatten(), torch.ones_like(xx).flatten()], 1)  # [P, 3]
-        target = f.flatten(2).transpose(1, 2)  # [B, P, 2]
-        eye = torch.eye(3, dtype=torch.float64, device=flow.device)
-        motion = torch.zeros(f.shape[0], 3, 2, dtype=torch.float64, device=flow.device)
-        wt = w0
+        f, w0 = flow.double(), weight.double().flatten(1)  # w0: [B, P]
+        b, _, h, w = f.shape
+        kw = {"dtype": torch.float64, "device": flow.device}
+        yy, xx = torch.meshgrid(torch.arange(h, **kw) * step, torch.arange(w, **kw) * step,
+                                indexing="ij")
+        # normalised coordinates (Hartley): centred, unit half-extent
+        cx, cy, s = (w - 1) * step / 2, (h - 1) * step / 2, max(max(w, h) * step / 2, 1.0)
+        xn, yn = (xx.flatten() - cx) / s, (yy.flatten() - cy) / s  # [P]
+        un, vn = xn + f[:, 0].flatten(1) / s, yn + f[:, 1].flatten(1) / s  # [B, P]
+        one, zero = torch.ones_like(un), torch.zeros_like(un)
+        xb, yb = xn.expand_as(un), yn.expand_as(un)
+        rows_u = torch.stack([xb, yb, one, zero, zero, zero, -xb * un, -yb * un], -1)
+        rows_v = torch.stack([zero, zero, zero, xb, yb, one, -xb * vn, -yb * vn], -1)
         ok = w0.sum(1) >= FIT_MIN_WEIGHT
-        for _ in range(FIT_ROUNDS):
-            xtw = x.T[None] * wt[:, None]  # [B, 3, P]
-            # a tiny ridge keeps degenerate samplings (one row of pixels) solvable
-            solved = torch.linalg.solve(xtw @ x + 1e-6 * eye, xtw @ target)  # [B, 3, 2]
-            motion = torch.where(ok[:, None, None], solved, motion)
-            residual = (x @ motion - target).norm(dim=-1)  # [B, P]
-            wt = w0 / (1.0 + (residual / scale) ** 2)
-        return motion.transpose(1, 2).to(_at_least_float32(flow.dtype))
+
+        def irls(params: int) -> tuple[Tensor, Tensor]:
+            """The fit with the first ``params`` unknowns (6: affine), and its robust cost."""
+            ru, rv = rows_u[..., :params], rows_v[..., :params]
+            wt, eye = w0, torch.eye(params, **kw)
+            for _ in range(FIT_ROUNDS):
+                wu, wv = ru * wt[..., None], rv * wt[..., None]
+                lhs = wu.transpose(1, 2) @ ru + wv.transpose(1, 2) @ rv + 1e-9 * eye
+                rhs = wu.transpose(1, 2) @ un[..., None] + wv.transpose(1, 2) @ vn[..., None]
+                theta = torch.linalg.solve(lhs, rhs)[..., 0]  # [B, params]
+                theta = torch.cat([theta, torch.zeros_like(theta[:, :8 - params]),
+                                   torch.ones_like(theta[:, :1])], 1)
+                norm = theta.view(b, 3, 3)
+                q = norm @ torch.stack([xb, yb, one], 1)  # [B, 3, P]
+                residual = torch.hypot(q[:, 0] / q[:, 2] - un, q[:, 1] / q[:, 2] - vn) * s
+                wt = w0 / (1.0 + (residual / scale) ** 2)
+            return norm, (w0 * torch.log1p((residual / scale) ** 2)).sum(1)
+
+        # the projective terms only where they explain the flow clearly better (a model
+        # choice: on a camera that only moves and turns in its image plane they fit noise)
+        affine, cost_affine = irls(6)
+        full, cost_full = irls(8)
+        norm = torch.where((cost_full < PROJECTIVE_GAIN * cost_affine)[:, None, None], full, affine)
+        t = torch.tensor([[1 / s, 0.0, -cx / s], [0.0, 1 / s, -cy / s], [0.0, 0.0, 1.0]], **kw)
+        t_inv = torch.tensor([[s, 0.0, cx], [0.0, s, cy], [0.0, 0.0, 1.0]], **kw)
+        hom = t_inv @ norm @ t
+        hom = hom / hom[:, 2:, 2:]
+        corners = torch.tensor([[0.0, 0.0, 1.0], [w * step, 0.0, 1.0], [0.0, h * step, 1.0],
+                                [w * step, h * step, 1.0]], **kw)
+        den = hom[:, 2] @ corners.T  # [B, 4]
+        ok = ok & (den > 0.5).all(1) & (den < 2.0).all(1) & torch.isfinite(hom).flatten(1).all(1)
+        hom = torch.where(ok[:, None, None], hom, torch.eye(3, **kw))
+        return hom.to(_at_least_float32(flow.dtype))
 
 
 def fit_motions(ref: Tensor, ref_to: list[Tensor], grid: int = 1) -> Tensor:
-    """Affine fits (B, M, 2, 3) of the reference's flows to M frames over the whole frame,
-    where the reference is well exposed (its :func:`~hdrnet.models.unseen.unseen_mask` on the
-    flow grid below :data:`FIT_CLIPPED_MAX`).
+    """Homographies (B, M, 3, 3) fitted to the reference's flows to M frames over the whole
+    frame, where the reference is well exposed (its :func:`~hdrnet.models.unseen.unseen_mask`
+    on the flow grid below :data:`FIT_CLIPPED_MAX`).
 
     Args:
         ref: (B, 3, H, W) the reference's linear values.
@@ -114,9 +151,9 @@ def fit_motions(ref: Tensor, ref_to: list[Tensor], grid: int = 1) -> Tensor:
         clipped = unseen_mask(lo, torch.ones(ref.shape[0], dtype=ref.dtype, device=ref.device))
         weight = (clipped[..., ::FIT_STEP, ::FIT_STEP] < FIT_CLIPPED_MAX).to(ref.dtype)
         step = FIT_STEP * grid
-        return torch.stack([fit_affine(f[..., ::step, ::step][..., :weight.shape[-2],
-                                                              :weight.shape[-1]],
-                                       weight, step, FIT_SCALE * grid) for f in ref_to], 1)
+        return torch.stack([fit_homography(f[..., ::step, ::step][..., :weight.shape[-2],
+                                                                  :weight.shape[-1]],
+                                           weight, step, FIT_SCALE * grid) for f in ref_to], 1)
 
 
 def _at_least_float32(dtype: torch.dtype) -> torch.dtype:
@@ -124,43 +161,60 @@ def _at_least_float32(dtype: torch.dtype) -> torch.dtype:
     return torch.promote_types(dtype, torch.float32)
 
 
-def affine_field(motion: Tensor, size: tuple[int, int]) -> Tensor:
-    """The flow (B, 2, H, W) of affine motions (B, 2, 3) over a frame of ``size``: each
-    channel an outer sum of a row and a column, one full-resolution pass (at least float32)."""
+def motion_field(hom: Tensor, size: tuple[int, int]) -> Tensor:
+    """The flow (B, 2, H, W) of homographies (B, 3, 3) over a frame of ``size``: numerators
+    and denominator each an outer sum of a row and a column (at least float32)."""
     h, w = size
-    motion = motion.to(_at_least_float32(motion.dtype))
-    xs = torch.arange(w, dtype=motion.dtype, device=motion.device)
-    ys = torch.arange(h, dtype=motion.dtype, device=motion.device)
-    rows = motion[..., 0, None] * xs  # [B, 2, W]
-    cols = motion[..., 1, None] * ys + motion[..., 2, None]  # [B, 2, H]
-    return rows[..., None, :] + cols[..., :, None]
+    hom = hom.to(_at_least_float32(hom.dtype))
+    xs = torch.arange(w, dtype=hom.dtype, device=hom.device)
+    ys = torch.arange(h, dtype=hom.dtype, device=hom.device)
+    rows = hom[..., 0, None] * xs  # [B, 3, W]
+    cols = hom[..., 1, None] * ys + hom[..., 2, None]  # [B, 3, H]
+    mapped = rows[..., None, :] + cols[..., :, None]  # [B, 3, H, W]
+    return torch.stack([mapped[:, 0] / mapped[:, 2] - xs, mapped[:, 1] / mapped[:, 2] - ys[:, None]],
+                       1)
 
 
-def inverse_motion(motion: Tensor) -> Tensor:
-    """Affine motions (B, 2, 3) whose field is the backward flow of ``motion``'s: at q, the
-    p - q with p + A @ [p, 1] = q, i.e. (M⁻¹ - I) q - M⁻¹ t for M = I + A[:, :2]."""
-    m = motion.double()
-    det = (1.0 + m[:, 0, 0]) * (1.0 + m[:, 1, 1]) - m[:, 0, 1] * m[:, 1, 0]
-    inv = torch.stack([torch.stack([1.0 + m[:, 1, 1], -m[:, 0, 1]], -1),
-                       torch.stack([-m[:, 1, 0], 1.0 + m[:, 0, 0]], -1)], -2) / det[:, None, None]
-    eye = torch.eye(2, dtype=torch.float64, device=motion.device)
-    shift = -(inv * m[:, None, :, 2]).sum(-1, keepdim=True)  # -M⁻¹ t, elementwise (no matmul)
-    return torch.cat([inv - eye, shift], -1).to(_at_least_float32(motion.dtype))
+def _matrix_op(fn, *mats: Tensor) -> Tensor:
+    """``fn`` of 3x3 matrices in float64 outside autocast, back in at least float32."""
+    with torch.autocast(mats[0].device.type, enabled=False):
+        out = fn(*(m.double() for m in mats))
+    return (out / out[..., 2:, 2:]).to(_at_least_float32(mats[0].dtype))
 
 
-def inverse_affine_field(motion: Tensor, size: tuple[int, int]) -> Tensor:
-    """The backward flow (B, 2, H, W) of affine motions (B, 2, 3) (:func:`inverse_motion`)."""
-    return affine_field(inverse_motion(motion), size)
+def inverse_homography(hom: Tensor) -> Tensor:
+    """Homographies (..., 3, 3) whose field is the backward flow of ``hom``'s: at q, the p - q
+    with H [p, 1] ~ [q, 1]."""
+    return _matrix_op(torch.linalg.inv, hom)
 
 
-def shift_motion(motion: Tensor, x0: int, y0: int) -> Tensor:
-    """Affine motions (..., 2, 3) in the coordinates of a crop whose origin is (x0, y0)."""
-    offset = motion[..., 0:1] * float(x0) + motion[..., 1:2] * float(y0)  # elementwise
-    return torch.cat([motion[..., :2], motion[..., 2:] + offset], -1)
+def shift_homography(hom: Tensor, x0: int, y0: int) -> Tensor:
+    """Homographies (..., 3, 3) in the coordinates of a crop whose origin is (x0, y0)."""
+    def shifted(m: Tensor) -> Tensor:
+        to_frame = torch.eye(3, dtype=m.dtype, device=m.device)
+        to_frame[0, 2], to_frame[1, 2] = float(x0), float(y0)
+        to_crop = torch.eye(3, dtype=m.dtype, device=m.device)
+        to_crop[0, 2], to_crop[1, 2] = -float(x0), -float(y0)
+        return to_crop @ m @ to_frame
+    return _matrix_op(shifted, hom)
+
+
+def largest_displacement(hom: Tensor, box: tuple[int, int, int, int]) -> float:
+    """The largest flow component of homographies (..., 3, 3) over the pixels of ``box``
+    (y0, y1, x0, x1), from a 5x5 lattice over it (the fits are mild: no fold in the frame)."""
+    y0, y1, x0, x1 = box
+    m = hom.to(_at_least_float32(hom.dtype)).reshape(-1, 3, 3)
+    ys = torch.linspace(y0, y1 - 1, 5, dtype=m.dtype, device=m.device)
+    xs = torch.linspace(x0, x1 - 1, 5, dtype=m.dtype, device=m.device)
+    yy, xx = torch.meshgrid(ys, xs, indexing="ij")
+    p = torch.stack([xx.flatten(), yy.flatten(), torch.ones_like(xx).flatten()])  # [3, 25]
+    q = (m[..., None] * p[None, None]).sum(2)  # [B', 3, 25], elementwise (no matmul)
+    flow = torch.stack([q[:, 0] / q[:, 2] - p[0], q[:, 1] / q[:, 2] - p[1]])
+    return float(flow.abs().amax())
 
 
 def with_global_candidate(imgs: Tensor, flow: Tensor) -> Tensor:
-    """``flow`` replaced by its own affine fit (:func:`fit_affine`, every pixel counted, the
+    """``flow`` replaced by its own fit (:func:`fit_homography`, every pixel counted, the
     robust weights leaving independent motion out) wherever that fit's warp matches better
     (:func:`~hdrnet.models.hypotheses.select_flows`: strictly lower box error): the global
     candidate a patch search ends with, for regions the search got wrong as a whole.
@@ -172,8 +226,8 @@ def with_global_candidate(imgs: Tensor, flow: Tensor) -> Tensor:
     with torch.no_grad():
         found = flow.detach()
         samples = found[..., ::FIT_STEP, ::FIT_STEP]
-        motion = fit_affine(samples, torch.ones_like(samples[:, :1]), FIT_STEP, FIT_SCALE)
-        fit = affine_field(motion, tuple(found.shape[-2:])).to(found.dtype)
+        motion = fit_homography(samples, torch.ones_like(samples[:, :1]), FIT_STEP, FIT_SCALE)
+        fit = motion_field(motion, tuple(found.shape[-2:])).to(found.dtype)
         chosen = select_flows(imgs, [found, fit])
     return flow + (chosen - found)  # gradients reach the flow it started from
 
@@ -182,15 +236,15 @@ def fill_global_motion(ref: Tensor, lin_a: Tensor, lin_b: Tensor, flows: tuple[T
                        motion_a: Tensor, motion_b: Tensor, darker: Tensor, scale: int = 1,
                        small_images: tuple[Tensor, Tensor, Tensor] | None = None
                        ) -> tuple[Tensor, ...]:
-    """The reference's flows and its neighbours' backward flows with the affine hypothesis
+    """The reference's flows and its neighbours' backward flows with the fitted hypothesis
     where the neighbours pick it (module docstring).
 
     Args:
         ref, lin_a, lin_b: (B, 3, H, W) linear values of the reference and the two neighbours
             of one missing exposure.
         flows: (ref->a, ref->b, a->ref, b->ref), each (B, 2, H, W).
-        motion_a, motion_b: (B, 2, 3) affine fits of ref->a and ref->b in this frame's (or
-            crop's) pixel coordinates (:func:`shift_motion`).
+        motion_a, motion_b: (B, 3, 3) homographies fitted to ref->a and ref->b, in this
+            frame's (or crop's) pixel coordinates (:func:`shift_homography`).
         darker: (B,) bool, the neighbours are darker than the reference (else nothing changes).
         scale: test at 1/scale of the frame (the flow grid) and upsample the masks.
         small_images: ``ref``, ``lin_a``, ``lin_b`` already area-downsampled to 1/scale
@@ -203,7 +257,7 @@ def fill_global_motion(ref: Tensor, lin_a: Tensor, lin_b: Tensor, flows: tuple[T
     small = grid_size(size, scale)
     small_ref, small_a, small_b = small_images or downsampled((ref, lin_a, lin_b), scale)
     fa, fb, fa_back, fb_back = flows
-    ga, gb = affine_field(motion_a, size).to(fa.dtype), affine_field(motion_b, size).to(fa.dtype)
+    ga, gb = motion_field(motion_a, size).to(fa.dtype), motion_field(motion_b, size).to(fa.dtype)
     with torch.no_grad():
         ga_s, gb_s = resize_flow(ga, small), resize_flow(gb, small)
         fa_s, fb_s = resize_flow(fa.detach(), small), resize_flow(fb.detach(), small)
@@ -217,8 +271,8 @@ def fill_global_motion(ref: Tensor, lin_a: Tensor, lin_b: Tensor, flows: tuple[T
         pick = pick * (1.0 - out_of_frame(ga_s)) * (1.0 - out_of_frame(gb_s))
         if not bool(pick.amax() > 0):
             return flows
-        ia = inverse_affine_field(motion_a, size).to(fa.dtype)
-        ib = inverse_affine_field(motion_b, size).to(fa.dtype)
+        ia = motion_field(inverse_homography(motion_a), size).to(fa.dtype)
+        ib = motion_field(inverse_homography(motion_b), size).to(fa.dtype)
         # the same pixels on each neighbour's grid: where the inverse motion lands in the pick
         masks = [pick, backward_warp(pick, resize_flow(ia, small)),
                  backward_warp(pick, resize_flow(ib, small))]

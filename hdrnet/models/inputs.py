@@ -133,9 +133,9 @@ class Flows:
         to_ref: from each frame to the reference, same layout.
         between: (B, K-1, 2, 2, H, W) flows a->b and b->a between the two neighbours of each
             missing exposure, for the unseen fill; None: no fill.
-        motion: (B, N, 2, 3) an affine fit of each reference -> frame flow over the whole
-            frame, in the frame's pixel coordinates (zero at the reference), for the global
-            motion hypothesis (:mod:`hdrnet.models.global_motion`); None: no hypothesis.
+        motion: (B, N, 3, 3) a homography fitted to each reference -> frame flow over the
+            whole frame, in the frame's pixel coordinates (the identity at the reference), for
+            the global motion hypothesis (:mod:`hdrnet.models.global_motion`); None: none.
     """
 
     ref_to: PerFrame
@@ -144,7 +144,7 @@ class Flows:
     motion: Tensor | None = None
 
     def stacked(self, box: Box | None = None) -> Flows:
-        """The same flows as window tensors, cropped to ``box`` if given (the affine motions
+        """The same flows as window tensors, cropped to ``box`` if given (the homographies
         then in the crop's coordinates)."""
         between, motion = self.between, self.motion
         if box is not None:
@@ -152,9 +152,9 @@ class Flows:
             if between is not None:
                 between = between[..., y0:y1, x0:x1]
             if motion is not None:
-                from hdrnet.models.global_motion import shift_motion
+                from hdrnet.models.global_motion import shift_homography
 
-                motion = shift_motion(motion, x0, y0)
+                motion = shift_homography(motion, x0, y0)
         return Flows(stack_window(self.ref_to, box), stack_window(self.to_ref, box), between,
                      motion)
 
@@ -194,8 +194,8 @@ class Ablation:
             (:func:`hdrnet.models.hypotheses.propagate`).
         variational: the local search ends with a variational refinement on its finest grid
             (:func:`hdrnet.models.hypotheses.variational_refine`).
-        global_motion: affine fits of the flows as hypotheses: a pair flow's own fit as a
-            candidate after the local search, and each reference flow's fit where a bright
+        global_motion: homographies fitted to the flows as hypotheses: a pair flow's own fit
+            as a candidate after the local search, and each reference flow's fit where a bright
             reference is clipped (:mod:`hdrnet.models.global_motion`).
     """
 

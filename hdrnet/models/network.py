@@ -78,7 +78,7 @@ class HDRNet(nn.Module):
             without it.
         local_search: refine the flow by block matching within ±2 px, coarse to fine, and
             densify it (:func:`hdrnet.models.hypotheses.refine_flows`); no parameters.
-        global_motion: affine fits of the flows as hypotheses (:mod:`hdrnet.models.global_motion`):
+        global_motion: homographies fitted to the flows as hypotheses (:mod:`hdrnet.models.global_motion`):
             after the local search, a pair's flow takes its own fit where that matches better;
             where a bright reference is clipped, each of its flows takes its fit over the
             whole frame where the two darker neighbours agree better with it; no parameters.
@@ -253,7 +253,7 @@ class HDRNet(nn.Module):
 
     def window_motions(self, ref: Tensor, ref_to: list[Tensor], scales: Scales = NATIVE
                        ) -> Tensor:
-        """Affine fits (B, N, 2, 3) of the reference's flows to the N frames of a window over
+        """Homographies (B, N, 3, 3) fitted to the reference's flows to the N frames of a window over
         the whole frame (:func:`hdrnet.models.global_motion.fit_motions`): ``ref`` (B, 3, H, W)
         linear, ``ref_to`` the N flows (B, 2, H, W), the reference's own (zero) included."""
         return fit_motions(ref, ref_to, self.flow_scale * scales.flow)
@@ -405,8 +405,8 @@ class HDRNet(nn.Module):
         def rep(x: Tensor) -> Tensor:  # the reference once per group
             return x if k == 1 else x.repeat(k, 1, 1, 1)
 
-        def grp_motion(x: Tensor, idx: list[int]) -> Tensor:  # [B, N, 2, 3] -> [kB, 2, 3]
-            return x[:, idx].transpose(0, 1).reshape(len(idx) * b, 2, 3)
+        def grp_motion(x: Tensor, idx: list[int]) -> Tensor:  # [B, N, 3, 3] -> [kB, 3, 3]
+            return x[:, idx].transpose(0, 1).reshape(len(idx) * b, 3, 3)
 
         fa, fb = grp(flow_ref_to, ia), grp(flow_ref_to, ib)
         fa_back, fb_back = grp(flow_to_ref, ia), grp(flow_to_ref, ib)
@@ -432,7 +432,7 @@ class HDRNet(nn.Module):
             fa, fb = fill_unseen(fa, subs[0], m_ref), fill_unseen(fb, subs[1], m_ref)
             fa_back, fb_back = fill_unseen(fa_back, subs[2], m_a), fill_unseen(fb_back, subs[3], m_b)
         if fill_motion_here:
-            # where the reference is clipped, an affine fit of each flow where the darker
+            # where the reference is clipped, a homography fitted to each flow where the darker
             # neighbours agree better with it
             fa, fb, fa_back, fb_back = fill_global_motion(
                 rep(ref), grp(lin, ia), grp(lin, ib), (fa, fb, fa_back, fb_back),

@@ -136,10 +136,10 @@ def reconstruct_tiled(net: HDRNet, frames: Frames, flows: Flows, tile: int | Non
         cx0, cx1 = max(x0 - margin, 0), min(x1 + margin, w)
         # where the warps of this region read: its largest displacement, both axes
         reach = max(float(f[..., cy0:cy1, cx0:cx1].abs().amax()) for f in flows.fields())
-        if flows.motion is not None:  # the affine hypothesis, largest at a corner
-            m = flows.motion
-            reach = max(reach, *(float((m[..., 0] * x + m[..., 1] * y + m[..., 2]).abs().amax())
-                                 for x in (cx0, cx1 - 1) for y in (cy0, cy1 - 1)))
+        if flows.motion is not None:  # the global motion hypothesis's fields too
+            from hdrnet.models.global_motion import largest_displacement
+
+            reach = max(reach, largest_displacement(flows.motion, (cy0, cy1, cx0, cx1)))
         reach = max(math.ceil(reach) + WARP_SUPPORT, 0)
         cy0, cy1 = max(cy0 - reach, 0), min(cy1 + reach, h)
         cx0, cx1 = max(cx0 - reach, 0), min(cx1 + reach, w)
