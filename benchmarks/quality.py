@@ -4,6 +4,7 @@
     python benchmarks/quality.py --sizes 256,720p --samples 8   # a resolution axis
     python benchmarks/quality.py --quick         # tiny, for CI
     python benchmarks/quality.py --paired        # each scene with every exposure as reference
+    python benchmarks/quality.py --content pan   # a panning camera (a homography per frame)
 
 Motion presets scale with the frame's shorter side (6 / 40 px per frame at 256² for slow /
 fast: 17 / 112 px at 720p), as the same scene filmed at a higher resolution moves. Frames above
@@ -171,7 +172,7 @@ def make_grid(rows: list[list[np.ndarray]], path: Path) -> None:
 
 
 def evaluate(args: argparse.Namespace) -> list[dict]:
-    from hdrnet.data.datasets import SyntheticHDRVideoDataset
+    from hdrnet.data.datasets import PanningHDRVideoDataset, SyntheticHDRVideoDataset
     from hdrnet.data.synthetic import SceneConfig
 
     torch.set_num_threads(args.threads)
@@ -190,13 +191,19 @@ def evaluate(args: argparse.Namespace) -> list[dict]:
         # --paired: every scene once per reference exposure (the same scene, camera and noise
         # seeds), so the per-reference means compare like with like
         phases = range(k) if args.paired else [None]
-        sets = [SyntheticHDRVideoDataset(args.samples, size=hw,
-                                         exposures=tuple(patterns[k]),
-                                         seed=BENCH_SEED + 1000 * k + (0 if motion == "slow" else 500),
-                                         motion=motion,
-                                         scene=SceneConfig(photo_probability=args.photos),
-                                         phase=phase)
-                for phase in phases]
+        seed = BENCH_SEED + 1000 * k + (0 if motion == "slow" else 500)
+        if args.content == "pan":  # a turning camera over a wide static scene
+            pan = SceneConfig(height=hw[0], width=hw[1], motion=motion).motion_px()
+            sets = [PanningHDRVideoDataset(args.samples, hw, tuple(patterns[k]), seed + 100,
+                                           pan=pan, scene=SceneConfig(photo_probability=args.photos),
+                                           phase=phase)
+                    for phase in phases]
+        else:
+            sets = [SyntheticHDRVideoDataset(args.samples, size=hw, exposures=tuple(patterns[k]),
+                                             seed=seed, motion=motion,
+                                             scene=SceneConfig(photo_probability=args.photos),
+                                             phase=phase)
+                    for phase in phases]
         methods = ["hdrnet", "no_occlusion_fixing", "no_refinement", "no_learned_merge",
                    "no_alignment", "dis",
                    "true_flow", "oracle"]
@@ -316,6 +323,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--sizes", default="256",
                    help="comma-separated frame sizes: N (N x N), 720p, 1080p, 2160p or WxH")
     p.add_argument("--motions", default="slow,fast")
+    p.add_argument("--content", default="layers", choices=("layers", "pan"),
+                   help="layers: the procedural clips (moving layers, a camera that moves in its "
+                        "image plane); pan: a camera turning over a wide static scene (the "
+                        "motion preset is its image motion at the frame centre)")
     p.add_argument("--methods", default=None,
                    help="comma-separated subset of the rows (e.g. hdrnet,no_unseen_fill,dis)")
     p.add_argument("--photos", type=float, default=0.0,

@@ -234,3 +234,30 @@ def test_fits_of_half_precision_flows_are_float32_homographies() -> None:
         assert got.dtype == torch.float32
         # only the samples' own rounding (|flow| < 27 px: bf16 steps of 1/8 px) remains
         assert float((motion_field(got, size) - want).abs().max()) < 0.15
+
+
+def test_panning_samples_move_by_a_homography_with_exact_flows() -> None:
+    from hdrnet.data.datasets import PanningHDRVideoDataset
+    from hdrnet.models.global_motion import fit_homography
+
+    ds = PanningHDRVideoDataset(2, (64, 96), (-2.0, 1.0), seed=11, pan=5.0, phase=1)
+    s = ds[0]
+    assert torch.equal(s["ldr"], ds[0]["ldr"])  # deterministic
+    assert float(s["ev"][1]) == 1.0
+    c = 1
+    for i in (0, 2):
+        flow, back = s["flow_ref_to"][i:i + 1], s["flow_to_ref"][i:i + 1]
+        assert 4.0 < float(flow[0, 0].abs().mean()) < 6.0
+        # forward and backward flows undo each other, inside the frame
+        round_trip = flow + backward_warp(back, flow)
+        assert float(round_trip[..., 4:-4, 12:-12].abs().max()) < 1e-3
+        # a homography explains them; the best affine motion does not
+        hom = fit_homography(flow[..., ::2, ::2], torch.ones(1, 1, 32, 48), step=2)
+        assert hom[0, 2, :2].abs().max() > 0
+        assert float((motion_field(hom, (64, 96)) - flow).abs().max()) < 0.05
+    # the neighbour at the oracle's exposure, warped onto the reference, is the oracle's instant
+    warped = backward_warp(s["lin"][c - 1:c], s["flow_ref_to"][c - 1:c])
+    inside = (..., slice(4, -4), slice(16, -16))
+    aligned = float((warped - s["oracle_lin"][:1])[inside].abs().mean())
+    unaligned = float((s["lin"][c - 1:c] - s["oracle_lin"][:1])[inside].abs().mean())
+    assert aligned < 0.5 * unaligned

@@ -40,6 +40,7 @@ from hdrnet.cycle import exposure_cycle, frames_per_sample, oracle_exposures
 from hdrnet.data.datasets.cache import CachedDataset
 from hdrnet.data.datasets.hdr_folder import HDRFolderDataset
 from hdrnet.data.datasets.ldr_clips import LDRClipDataset
+from hdrnet.data.datasets.panning import PanningHDRVideoDataset
 from hdrnet.data.datasets.sample import SEED_STRIDE, flip_rotate, make_sample
 from hdrnet.data.datasets.synthetic_video import SyntheticHDRVideoDataset
 
@@ -48,6 +49,7 @@ __all__ = [
     "CachedDataset",
     "HDRFolderDataset",
     "LDRClipDataset",
+    "PanningHDRVideoDataset",
     "SyntheticHDRVideoDataset",
     "exposure_cycle",
     "flip_rotate",

@@ -1,0 +1,126 @@
+"""Samples of a panning camera: :class:`PanningHDRVideoDataset`.
+
+A pinhole camera turns about its vertical axis, at a constant rate, in front of a wide static
+HDR scene (one frame of a procedural scene, :mod:`hdrnet.data.synthetic`, rendered wider than
+the frame and taken as the image plane of the reference's view). A turning camera moves the
+image by a homography, H_t = K R(t) K^-1, which no similarity or affine motion matches away
+from the frame centre: this is the motion of a panning shot, which the layered clips
+(similarity motion) do not have. The flows are exact (analytic, up to bilinear sampling of the
+scene); a pixel is occluded only where its ray leaves the frame.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import replace
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor
+
+from hdrnet.cycle import frames_per_sample
+from hdrnet.data.datasets.sample import _check_size, _SeededDataset, make_sample
+from hdrnet.data.synthetic import SceneConfig, generate_clip, random_camera
+
+__all__ = ["PanningHDRVideoDataset", "turning_homography"]
+
+#: horizontal field of view of the camera (degrees)
+FIELD_OF_VIEW = 60.0
+
+
+def turning_homography(angle: float, focal: float, centre: tuple[float, float]) -> Tensor:
+    """(3, 3) float64: a pixel of the view turned by ``angle`` (radians, about the vertical
+    axis) -> the pixel of the unturned view that sees the same ray (K R K^-1)."""
+    k = torch.tensor([[focal, 0.0, centre[0]], [0.0, focal, centre[1]], [0.0, 0.0, 1.0]],
+                     dtype=torch.float64)
+    cos, sin = math.cos(angle), math.sin(angle)
+    rot = torch.tensor([[cos, 0.0, sin], [0.0, 1.0, 0.0], [-sin, 0.0, cos]], dtype=torch.float64)
+    return k @ rot @ torch.linalg.inv(k)
+
+
+def _apply(hom: Tensor, size: tuple[int, int]) -> Tensor:
+    """(2, H, W) float64: where ``hom`` maps every pixel (x, y) of a frame of ``size``."""
+    h, w = size
+    yy, xx = torch.meshgrid(torch.arange(h, dtype=torch.float64),
+                            torch.arange(w, dtype=torch.float64), indexing="ij")
+    q = torch.einsum("ij,jhw->ihw", hom, torch.stack([xx, yy, torch.ones_like(xx)]))
+    return q[:2] / q[2:]
+
+
+class PanningHDRVideoDataset(_SeededDataset):
+    """A panning camera over a wide static procedural scene, re-exposed by a random camera.
+
+    Args:
+        num_samples: number of samples.
+        size: (H, W) or an int for square frames.
+        exposures: the EV cycle, e.g. (-2, 1).
+        seed: dataset seed (see :class:`~hdrnet.data.datasets.SyntheticHDRVideoDataset`).
+        pan: the image motion at the frame centre, pixels per frame (the turn rate).
+        scene: the scene distribution (its size and motion are set here).
+        phase: the reference's position in the cycle for every sample (None: cycling).
+
+    Example:
+        >>> ds = PanningHDRVideoDataset(1, (64, 96), (-2.0, 1.0), seed=5, pan=4.0)
+        >>> ds[0]["ldr"].shape, ds[0]["flow_ref_to"].shape
+        (torch.Size([3, 3, 64, 96]), torch.Size([3, 2, 64, 96]))
+    """
+
+    def __init__(self, num_samples: int, size: int | Sequence[int], exposures: Sequence[float],
+                 seed: int, pan: float = 6.0, scene: SceneConfig | None = None,
+                 phase: int | None = None) -> None:
+        super().__init__(num_samples, exposures, seed)
+        self.size = _check_size(size)
+        if not 0.0 <= float(pan) <= self.size[1] / 4:
+            raise ValueError(f"pan must be in [0, {self.size[1] / 4:g}] px per frame, got {pan}")
+        if phase is not None and not (isinstance(phase, int) and 0 <= phase < len(self.exposures)):
+            raise ValueError(f"phase must be None or 0..{len(self.exposures) - 1}, got {phase!r}")
+        self.pan, self.phase = float(pan), phase
+        self.scene = scene if scene is not None else SceneConfig()
+
+    def __getitem__(self, index: int) -> dict[str, Tensor]:
+        index = self._check_index(index)
+        seed = self.sample_seed(index)
+        generator = torch.Generator().manual_seed(2 * seed + 1)
+        n = frames_per_sample(self.num_exposures)
+        c = n // 2
+        h, w = self.size
+        focal = (w / 2) / math.tan(math.radians(FIELD_OF_VIEW / 2))
+        centre = ((w - 1) / 2, (h - 1) / 2)
+        rate = math.atan(self.pan / focal)  # radians per frame: `pan` px at the centre
+        homs = [turning_homography(rate * (i - c), focal, centre) for i in range(n)]
+        # every frame's pixels in the reference view's image plane, and a scene that holds them
+        where = [_apply(hom, (h, w)) for hom in homs]
+        lo = torch.stack([p.amin((1, 2)) for p in where]).amin(0).floor() - 2
+        hi = torch.stack([p.amax((1, 2)) for p in where]).amax(0).ceil() + 2
+        wide = (int(hi[1] - lo[1]) + 1, int(hi[0] - lo[0]) + 1)  # (H, W) of the scene
+        static = replace(self.scene, height=wide[0], width=wide[1], motion=0.0)
+        radiance = generate_clip(1, seed=2 * seed, config=static).hdr  # [1, 3, H', W']
+        frames = []
+        for p in where:
+            # grid_sample's normalised coordinates over the wide scene (align_corners=True)
+            gx = (p[0] - lo[0]) / (wide[1] - 1) * 2 - 1
+            gy = (p[1] - lo[1]) / (wide[0] - 1) * 2 - 1
+            grid = torch.stack([gx, gy], -1)[None].float()
+            frames.append(F.grid_sample(radiance, grid, mode="bilinear", align_corners=True)[0])
+        hdr_frames = torch.stack(frames)
+        base = torch.stack(torch.meshgrid(torch.arange(h, dtype=torch.float64),
+                                          torch.arange(w, dtype=torch.float64),
+                                          indexing="ij")[::-1])
+        flow_ref_to, flow_to_ref = torch.zeros(n, 2, h, w), torch.zeros(n, 2, h, w)
+        occ_ref_to = torch.zeros(n, 1, h, w)
+        for i in range(n):
+            if i == c:
+                continue
+            # frame i's pixel q sees the reference's pixel H_i q; the reference's p, frame i's
+            # H_i^-1 p
+            flow_to_ref[i] = (where[i] - base).float()
+            target = _apply(torch.linalg.inv(homs[i]), (h, w))
+            flow_ref_to[i] = (target - base).float()
+            outside = ((target[0] < 0) | (target[0] > w - 1) | (target[1] < 0)
+                       | (target[1] > h - 1))
+            occ_ref_to[i, 0] = outside.float()
+        evs, oracle_ev = self._pattern(index, generator, 0.0, n)
+        camera = random_camera(generator)
+        return make_sample(hdr_frames, evs, oracle_ev, camera, generator,
+                           (flow_ref_to, flow_to_ref, occ_ref_to))
