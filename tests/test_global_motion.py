@@ -3,8 +3,6 @@ bright reference's flows (hdrnet/models/global_motion.py)."""
 
 from __future__ import annotations
 
-import math
-
 import pytest
 import torch
 import torch.nn.functional as F
@@ -30,10 +28,9 @@ AFFINE = torch.tensor([[[1.02, -0.01, 3.0], [0.015, 1.01, -2.0], [0.0, 0.0, 1.0]
 
 
 def _turning_camera(angle: float = 0.1, f: float = 80.0, c=(48.0, 32.0)) -> Tensor:
-    k = torch.tensor([[f, 0.0, c[0]], [0.0, f, c[1]], [0.0, 0.0, 1.0]], dtype=torch.float64)
-    cos, sin = math.cos(angle), math.sin(angle)
-    r = torch.tensor([[cos, 0.0, sin], [0.0, 1.0, 0.0], [-sin, 0.0, cos]], dtype=torch.float64)
-    hom = k @ r @ torch.linalg.inv(k)
+    from hdrnet.data.datasets.panning import turning_homography
+
+    hom = turning_homography(angle, f, c)
     return (hom / hom[2, 2]).float()[None]
 
 
