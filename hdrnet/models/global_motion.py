@@ -62,7 +62,8 @@ FIT_MIN_WEIGHT = 20.0
 #: this much (box-averaged mean absolute code difference) ...
 MARGIN = 0.002
 #: ... and agree within this, absolutely. 2 exposures, photo windows, PSNR-T / PSNR-L, slow
-#: then fast, 256² (12 windows): without the test 32.15 / 37.92, 31.14 / 33.73 dB; 0.03
+#: then fast, 256² (12 windows), with affine fits before the search candidate existed:
+#: without this test or the out-of-frame one 32.15 / 37.92, 31.14 / 33.73 dB; 0.03
 #: 32.14 / 37.77, 31.25 / 34.27; 0.05 32.14 / 37.80, 31.26 / 34.33; 0.08 32.14 / 37.79,
 #: 31.26 / 34.35 (without the global motion 32.13 / 37.71, 31.24 / 34.19)
 AGREE_MAX = 0.05

@@ -345,8 +345,10 @@ class HDRNet(nn.Module):
             between = torch.stack([ab.reshape(k, b, 2, *ldr.shape[-2:]),
                                    ba.reshape(k, b, 2, *ldr.shape[-2:])], 2).transpose(0, 1)
         ref_to = neighbours_to_window(f_src_to, m, b)
+        # the global motion fits, needed only where a neighbour is darker (as the stream does)
+        darker = bool((ev[:, others] < ev[:, c:c + 1]).any())
         motion = (self.window_motions(lin[:, c], list(ref_to.unbind(1)), scales)
-                  if self.fits_motion(ablation) else None)
+                  if self.fits_motion(ablation) and darker else None)
         flows = Flows(ref_to, neighbours_to_window(f_to_src, m, b), between, motion)
         if not levels:
             return flows, {}
