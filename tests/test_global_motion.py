@@ -10,12 +10,15 @@ from conftest import tiny_net
 from torch import Tensor
 
 from hdrnet.models.global_motion import (
+    TRUST_MIN,
+    align_homography,
     fill_global_motion,
     fit_homography,
     fit_motions,
     inverse_homography,
     largest_displacement,
     motion_field,
+    motion_trust,
     shift_homography,
 )
 from hdrnet.models.inputs import Ablation, Flows, Frames
@@ -68,6 +71,35 @@ def test_fit_recovers_a_turning_camera_that_no_affine_motion_explains() -> None:
         flow.flatten(2)[0].T.double()).solution.T.float()
     affine = torch.cat([fitted + torch.eye(2, 3), torch.tensor([[0.0, 0.0, 1.0]])])[None]
     assert float((motion_field(affine, size) - flow).abs().max()) > 0.5
+
+
+def _texture(h: int, w: int, seed: int = 2) -> Tensor:
+    """(1, 1, h, w) smooth random texture in [0.1, 0.9]."""
+    g = torch.Generator().manual_seed(seed)
+    coarse = torch.rand(1, 1, h // 4, w // 4, generator=g)
+    return 0.1 + 0.8 * F.interpolate(coarse, size=(h, w), mode="bicubic").clamp(0, 1)
+
+
+def test_image_alignment_recovers_a_turning_camera_from_a_rough_start() -> None:
+    h, w = 96, 128
+    hom = _turning_camera(0.12, 100.0, (63.5, 47.5))
+    src = _texture(h, w)
+    dst = backward_warp(src, motion_field(inverse_homography(hom), (h, w)))  # dst(H p) = src(p)
+    # a start off by about 3.5 px, half its projective terms missing, as a fit to a noisy
+    # flow is
+    start = hom.clone()
+    start[0, 2, :2] *= 0.5
+    start[0, :2, 2] += torch.tensor([1.5, -1.0])
+    weight = torch.ones(1, 1, h, w)
+    inner = (slice(16, -16), slice(24, -24))
+    err = lambda m: float((motion_field(m, (h, w)) - motion_field(hom, (h, w)))  # noqa: E731
+                          [..., inner[0], inner[1]].norm(dim=1).mean())
+    assert err(start) > 3.0
+    got = align_homography(src, dst, start, weight)
+    assert err(got) < 0.02
+    # the exact answer stays, to float precision
+    same = align_homography(src, src, torch.eye(3)[None], weight)
+    torch.testing.assert_close(same, torch.eye(3)[None], atol=1e-4, rtol=0)
 
 
 def test_the_inverse_homography_undoes_the_motion() -> None:
@@ -148,6 +180,53 @@ def test_a_wrong_affine_motion_is_not_picked() -> None:
     assert all(o is w for o, w in zip(out, own))
 
 
+def test_where_one_neighbour_sees_a_clipped_pixel_only_trusted_fits_fill_it() -> None:
+    # the clipped block reaches the left edge: there frame a's warp (4 px to the left) leaves
+    # the frame and only frame b sees the pixels, which no agreement test can check
+    lin, flow_a, flow_b, _ = _scene()
+    clipped = (slice(20, 44), slice(0, 40))
+    lin = lin.clone()
+    lin[:, 1, :, clipped[0], clipped[1]] = 1.0
+    own = _own_flows(flow_a, flow_b, clipped)
+    motion = fit_motions(lin[:, 1], [own[0], own[1]])
+    trust = motion_trust(lin[:, 1], lin[:, 0], lin[:, 2], own[:2], motion[:, 0], motion[:, 1])
+    assert float(trust) >= TRUST_MIN
+    args = (lin[:, 1], lin[:, 0], lin[:, 2], own, motion[:, 0], motion[:, 1],
+            torch.tensor([True]))
+    band = (slice(26, 38), slice(0, 2))  # a's warp is out of the frame here, b's is not
+    untrusted = fill_global_motion(*args)  # (out of the frame is a soft mask: a faint rim)
+    torch.testing.assert_close(untrusted[1][..., band[0], band[1]],
+                               own[1][..., band[0], band[1]], atol=0.01, rtol=0)
+    trusted = fill_global_motion(*args, trust=trust)
+    torch.testing.assert_close(trusted[1][..., band[0], band[1]],
+                               flow_b[..., band[0], band[1]], atol=1e-3, rtol=0)
+    # frame a, whose warp leaves the frame there, keeps its own flow
+    torch.testing.assert_close(trusted[0][..., band[0], band[1]],
+                               own[0][..., band[0], band[1]], atol=0.01, rtol=0)
+    # inside, where both see, the tested fill is the same either way
+    inner = (slice(26, 38), slice(12, 34))
+    torch.testing.assert_close(trusted[0][..., inner[0], inner[1]],
+                               untrusted[0][..., inner[0], inner[1]], atol=0, rtol=0)
+    # a wrong motion earns no trust
+    wrong = torch.tensor([[[1.0, 0.0, 5.0], [0.0, 1.0, 3.0], [0.0, 0.0, 1.0]]])
+    assert float(motion_trust(lin[:, 1], lin[:, 0], lin[:, 2], own[:2], wrong,
+                              inverse_homography(wrong))) < TRUST_MIN
+
+
+def test_the_fits_refined_on_the_images_mend_a_fit_to_a_wrong_flow() -> None:
+    lin, flow_a, flow_b, clipped = _scene()
+    own = list(_own_flows(flow_a, flow_b, clipped))
+    own[0] = own[0] + torch.tensor([1.5, 1.0]).view(1, 2, 1, 1)  # off by 1.8 px everywhere
+    fitted = fit_motions(lin[:, 1], [own[0]])
+    refined = fit_motions(lin[:, 1], [own[0]], frames=[lin[:, 0]],
+                          gains=torch.tensor([[8.0]]))
+    inner = (slice(8, -8), slice(12, -12))
+    err = lambda m: float((motion_field(m, (64, 96)) - flow_a)  # noqa: E731
+                          [..., inner[0], inner[1]].norm(dim=1).mean())
+    assert err(fitted[:, 0]) > 1.5
+    assert err(refined[:, 0]) < 0.1
+
+
 def test_tiles_see_the_whole_frames_motion(one_thread) -> None:
     net = tiny_net(2)
     lin, flow_a, flow_b, clipped = _scene(96, 192)
@@ -155,9 +234,10 @@ def test_tiles_see_the_whole_frames_motion(one_thread) -> None:
     ldr = get_response("srgb").forward(lin.clamp(0, 1))
     ev = torch.tensor([[-2.0, 1.0, -2.0]])
     zero = torch.zeros_like(flow_a)
-    motion = net.window_motions(lin[:, 1], [own[0], zero, own[1]])
+    motion, trust = net.window_motions(list(lin.unbind(1)), ev, [own[0], zero, own[1]])
+    assert trust.shape == (1, 1) and float(trust) >= TRUST_MIN
     flows = Flows(torch.stack([own[0], zero, own[1]], 1), torch.stack([own[2], zero, own[3]], 1),
-                  None, motion)
+                  None, motion, trust)
     frames = Frames(ldr, lin, ev)
     with torch.inference_mode():
         full = net(frames, flows)

@@ -17,6 +17,19 @@ better by :data:`MARGIN`, agree well in absolute terms (:data:`AGREE_MAX`), and 
 inside the frame. The neighbours' backward flows at the same pixels become the homography's
 exact inverse, so the occlusion test passes there.
 
+A fit to a flow inherits the flow's errors, and at fast motion these are many (the turning
+camera's projective terms especially, which only the frame's far sides pin down). So each fit
+is then refined on the images themselves (:func:`align_homography`: robust Gauss-Newton on
+the exposure-matched luminance of the reference and the neighbour, coarse to fine, where the
+reference is well exposed), as image registration does.
+
+Where exactly one of the two warps leaves the frame (the band a panning camera brings in or
+takes out of view), only one neighbour sees the pixel and nothing can test the fit there. The
+fit fills that band too, from the neighbour that sees it, where the fits have earned trust:
+where both neighbours see the clipped pixels, they agree with the fits at least as well as
+with the own flows at :data:`TRUST_MIN` of them or more (:func:`motion_trust`, over the whole
+frame, before any tiling).
+
 The same fit serves the flow search everywhere else (:func:`with_global_candidate`): after the
 local search, each pixel of a pair's flow takes the flow's own fit where that matches
 the exposure-matched frames better, as patch searches try a global candidate.
@@ -37,9 +50,10 @@ from hdrnet.models.unseen import downsampled, grid_size, unseen_mask
 from hdrnet.models.warp import backward_warp, resize_flow
 from hdrnet.photometry import CANONICAL
 
-__all__ = ["fit_homography", "fit_motions", "motion_field", "inverse_homography",
-           "shift_homography", "largest_displacement", "with_global_candidate",
-           "fill_global_motion", "FIT_CLIPPED_MAX", "MARGIN", "AGREE_MAX"]
+__all__ = ["fit_homography", "fit_motions", "window_motions", "align_homography", "motion_field",
+           "inverse_homography", "shift_homography", "largest_displacement",
+           "with_global_candidate", "motion_trust", "fill_global_motion", "FIT_CLIPPED_MAX",
+           "MARGIN", "AGREE_MAX", "TRUST_MIN"]
 
 #: the fit reads pixels whose :func:`~hdrnet.models.unseen.unseen_mask` is below this (well
 #: exposed, away from the clipped regions' blurred rims)
@@ -67,6 +81,18 @@ MARGIN = 0.002
 #: 32.14 / 37.77, 31.25 / 34.27; 0.05 32.14 / 37.80, 31.26 / 34.33; 0.08 32.14 / 37.79,
 #: 31.26 / 34.35 (without the global motion 32.13 / 37.71, 31.24 / 34.19)
 AGREE_MAX = 0.05
+#: the fits fill the band only one neighbour sees where at least this share of the clipped
+#: pixels both see passes the test above with a margin of zero (2 exposures, 384×256 paired,
+#: photo windows: 0.5 and 0.8 gave 38.96 and 38.74 dB PSNR-L on a fast pan; without the test
+#: the layered scenes' fast rows lost 0.33 dB PSNR-T at 256²)
+TRUST_MIN = 0.5
+#: :func:`align_homography`: pyramid levels (halvings of the flow grid), Gauss-Newton rounds per
+#: level, the Cauchy weights' scale (code units), and the darkest reference luminance (code)
+#: it reads (darker pixels are the amplified noise of the darker neighbour)
+ALIGN_LEVELS = 3
+ALIGN_ITERS = 5
+ALIGN_SCALE = 0.03
+ALIGN_DARK = 0.05
 
 
 def fit_homography(flow: Tensor, weight: Tensor, step: int = 1,
@@ -137,24 +163,146 @@ def fit_homography(flow: Tensor, weight: Tensor, step: int = 1,
         return hom.to(_at_least_float32(flow.dtype))
 
 
-def fit_motions(ref: Tensor, ref_to: list[Tensor], grid: int = 1) -> Tensor:
+def fit_motions(ref: Tensor, ref_to: list[Tensor], grid: int = 1,
+                frames: list[Tensor | None] | None = None, gains: Tensor | None = None) -> Tensor:
     """Homographies (B, M, 3, 3) fitted to the reference's flows to M frames over the whole
     frame, where the reference is well exposed (its :func:`~hdrnet.models.unseen.unseen_mask`
-    on the flow grid below :data:`FIT_CLIPPED_MAX`).
+    on the flow grid below :data:`FIT_CLIPPED_MAX`), each then refined on the images
+    (:func:`align_homography`) where ``frames`` are given.
 
     Args:
         ref: (B, 3, H, W) the reference's linear values.
         ref_to: M flows (B, 2, H, W) from the reference.
         grid: the flow grid's pixels (the samples are FIT_STEP of them apart).
+        frames: the M frames' linear values (B, 3, H, W), None where nothing is to refine
+            (the reference itself).
+        gains: (B, M) each frame's exposure ratio to the reference, 2^(EV_ref - EV).
     """
     with torch.no_grad():
         (lo,) = downsampled((ref,), grid)
-        clipped = unseen_mask(lo, torch.ones(ref.shape[0], dtype=ref.dtype, device=ref.device))
+        ones = torch.ones(ref.shape[0], dtype=ref.dtype, device=ref.device)
+        clipped = unseen_mask(lo, ones)
         weight = (clipped[..., ::FIT_STEP, ::FIT_STEP] < FIT_CLIPPED_MAX).to(ref.dtype)
         step = FIT_STEP * grid
-        return torch.stack([fit_homography(f[..., ::step, ::step][..., :weight.shape[-2],
-                                                                  :weight.shape[-1]],
-                                           weight, step, FIT_SCALE * grid) for f in ref_to], 1)
+        homs = [fit_homography(f[..., ::step, ::step][..., :weight.shape[-2], :weight.shape[-1]],
+                               weight, step, FIT_SCALE * grid) for f in ref_to]
+        if frames is not None:
+            src = _luma_code(lo)
+            well = ((clipped < FIT_CLIPPED_MAX) & (src > ALIGN_DARK)).to(lo.dtype)
+            # a flow-grid pixel x is the frame's grid * x + (grid - 1) / 2
+            to_frame = torch.tensor([[grid, 0.0, (grid - 1) / 2], [0.0, grid, (grid - 1) / 2],
+                                     [0.0, 0.0, 1.0]], dtype=torch.float64, device=ref.device)
+            for i, frame in enumerate(frames):
+                if frame is None:
+                    continue
+                (small,) = downsampled((frame,), grid)
+                dst = _luma_code(small * gains[:, i].view(-1, 1, 1, 1))
+                on_grid = _matrix_op(lambda m: torch.linalg.inv(to_frame) @ m @ to_frame, homs[i])
+                aligned = align_homography(src, dst, on_grid, well * (1.0 - unseen_mask(small, ones)))
+                homs[i] = _matrix_op(lambda m: to_frame @ m @ torch.linalg.inv(to_frame), aligned)
+        return torch.stack(homs, 1)
+
+
+def window_motions(lin: list[Tensor], ev: Tensor, ref_to: list[Tensor], grid: int,
+                   groups: tuple[list[int], list[int]]) -> tuple[Tensor, Tensor]:
+    """A window's homographies (B, N, 3, 3), fitted to the reference's flows over the whole
+    frame and refined on the images (:func:`fit_motions`), and their trust (B, K-1) per
+    missing exposure (:func:`motion_trust`).
+
+    Args:
+        lin: the N frames' linear values (B, 3, H, W), the reference in the middle.
+        ev: (B, N) their exposures.
+        ref_to: the N flows (B, 2, H, W) from the reference (its own, zero, included).
+        grid: the flow grid's pixels.
+        groups: the window positions (a, b) of each missing exposure's two neighbours.
+    """
+    c = len(lin) // 2
+    gains = torch.exp2(ev[:, c:c + 1] - ev).to(lin[c].dtype)
+    motion = fit_motions(lin[c], ref_to, grid, [x if i != c else None for i, x in enumerate(lin)],
+                         gains)
+    trust = [motion_trust(lin[c], lin[i], lin[j], (ref_to[i], ref_to[j]), motion[:, i],
+                          motion[:, j], grid) for i, j in zip(*groups)]
+    return motion, torch.stack(trust, 1)
+
+
+def _luma_code(lin: Tensor) -> Tensor:
+    """(B, 1, h, w): the canonical code of the mean of linear values over channels."""
+    return CANONICAL.forward(lin.mean(1, keepdim=True).clamp(0.0, 1.0)).float()
+
+
+def align_homography(src: Tensor, dst: Tensor, hom: Tensor, weight: Tensor,
+                     levels: int = ALIGN_LEVELS, iters: int = ALIGN_ITERS,
+                     scale: float = ALIGN_SCALE) -> Tensor:
+    """Homographies (B, 3, 3) refined so that ``dst`` warped by them matches ``src``: robust
+    Gauss-Newton (Cauchy weights of the residual, ``scale``) on the eight parameters, coarse to
+    fine over ``levels`` halvings, from ``hom``. Each row keeps the refinement only where its
+    robust cost at full resolution, over the pixels both keep inside the frame, is lower.
+
+    Args:
+        src, dst: (B, 1, h, w) images in one photometric domain (e.g. exposure-matched codes).
+        hom: (B, 3, 3) the start, mapping a pixel of ``src`` to its match in ``dst``.
+        weight: (B, 1, h, w) how much each pixel of ``src`` counts (0: not at all).
+    """
+    with torch.no_grad(), torch.autocast(src.device.type, enabled=False):
+        b, _, h, w = src.shape
+        kw = {"dtype": torch.float64, "device": src.device}
+        # grid_sample's normalised coordinates (align_corners=False), the same at every level
+        norm = torch.tensor([[2.0 / w, 0.0, 1.0 / w - 1.0], [0.0, 2.0 / h, 1.0 / h - 1.0],
+                             [0.0, 0.0, 1.0]], **kw)
+        start = norm @ hom.double() @ torch.linalg.inv(norm)
+        start = start / start[:, 2:, 2:]
+        pyramid = [(src.float(), dst.float(), weight.float())]
+        while len(pyramid) < levels and min(pyramid[-1][0].shape[-2:]) >= 32:
+            pyramid.append(tuple(F.avg_pool2d(x, 2, ceil_mode=True) for x in pyramid[-1]))
+        hn, eye = start, torch.eye(8, **kw)
+        for s, d, wt0 in reversed(pyramid):
+            hl, wl = d.shape[-2:]
+            pad = F.pad(d, (1, 1, 1, 1), mode="replicate")  # gradients per normalised unit
+            stack = torch.cat([d, (pad[..., 1:-1, 2:] - pad[..., 1:-1, :-2]) * (wl / 4),
+                               (pad[..., 2:, 1:-1] - pad[..., :-2, 1:-1]) * (hl / 4)], 1)
+            wt0 = wt0.flatten(1).double()
+            for _ in range(iters):
+                r, inside, jac = _photometric(hn, s, stack)
+                wt = wt0 * inside / (1.0 + (r / scale) ** 2)
+                jw = jac * wt[..., None]
+                lhs = jw.transpose(1, 2) @ jac
+                lhs = lhs + 1e-6 * torch.diag_embed(lhs.diagonal(dim1=1, dim2=2)) + 1e-12 * eye
+                delta = torch.linalg.solve(lhs, jw.transpose(1, 2) @ r[..., None])[..., 0]
+                hn = hn - F.pad(delta, (0, 1)).view(b, 3, 3)
+                hn = hn / hn[:, 2:, 2:]
+        s, d, wt0 = pyramid[0]
+        r0, in0, _ = _photometric(start, s, d)
+        r1, in1, _ = _photometric(hn, s, d)
+        counted = wt0.flatten(1).double() * in0 * in1
+        cost0 = (counted * torch.log1p((r0 / scale) ** 2)).sum(1)
+        cost1 = (counted * torch.log1p((r1 / scale) ** 2)).sum(1)
+        keep = (cost1 < cost0) & torch.isfinite(hn).flatten(1).all(1)
+        hn = torch.where(keep[:, None, None], hn, start)
+        out = torch.linalg.inv(norm) @ hn @ norm
+        return (out / out[:, 2:, 2:]).to(_at_least_float32(hom.dtype))
+
+
+def _photometric(hn: Tensor, src: Tensor, stack: Tensor) -> tuple[Tensor, Tensor, Tensor | None]:
+    """For :func:`align_homography`: the residuals (B, P) of ``stack``'s first channel warped
+    by ``hn`` (normalised coordinates) against ``src``, which warps stay inside the frame
+    (B, P), and with gradient channels in ``stack`` the Jacobian (B, P, 8)."""
+    b, _, hl, wl = src.shape
+    kw = {"dtype": torch.float64, "device": src.device}
+    u = ((2 * torch.arange(wl, **kw) + 1) / wl - 1).repeat(hl)
+    v = ((2 * torch.arange(hl, **kw) + 1) / hl - 1).repeat_interleave(wl)
+    q = hn @ torch.stack([u, v, torch.ones_like(u)])  # [B, 3, P]
+    up, vp = q[:, 0] / q[:, 2], q[:, 1] / q[:, 2]
+    grid = torch.stack([up, vp], -1).view(b, hl, wl, 2).to(stack.dtype)
+    sampled = F.grid_sample(stack, grid, mode="bilinear", padding_mode="border",
+                            align_corners=False).flatten(2).double()
+    r = sampled[:, 0] - src.flatten(1).double()
+    inside = ((up.abs() < 1) & (vp.abs() < 1)).double()
+    if stack.shape[1] == 1:
+        return r, inside, None
+    iu, iv = sampled[:, 1], sampled[:, 2]
+    radial = iu * up + iv * vp
+    jac = torch.stack([iu * u, iu * v, iu, iv * u, iv * v, iv, -radial * u, -radial * v], -1)
+    return r, inside, jac / q[:, 2, :, None]
 
 
 def _at_least_float32(dtype: torch.dtype) -> torch.dtype:
@@ -233,10 +381,55 @@ def with_global_candidate(imgs: Tensor, flow: Tensor) -> Tensor:
     return flow + (chosen - found)  # gradients reach the flow it started from
 
 
+def _agreement(small: tuple[Tensor, Tensor, Tensor], own: tuple[Tensor, Tensor],
+               fits: tuple[Tensor, Tensor]) -> tuple[Tensor, ...]:
+    """On the flow grid: how well the two neighbours agree warped by the own flows and by the
+    fitted fields (box-averaged code differences), the reference's clipped mask, and where
+    each fitted warp leaves the frame; all (B, 1, h, w). ``small``: the reference and the two
+    neighbours there (linear); ``own``, ``fits``: flows ref->a, ref->b there."""
+    small_ref, small_a, small_b = small
+    code_a = CANONICAL.forward(small_a.clamp(0.0, 1.0))
+    code_b = CANONICAL.forward(small_b.clamp(0.0, 1.0))
+    own_err = box_difference(backward_warp(code_a, own[0]), backward_warp(code_b, own[1]))
+    fit_err = box_difference(backward_warp(code_a, fits[0]), backward_warp(code_b, fits[1]))
+    clipped = unseen_mask(small_ref, torch.ones(small_ref.shape[0], dtype=small_ref.dtype,
+                                                device=small_ref.device))
+    return own_err, fit_err, clipped, out_of_frame(fits[0]), out_of_frame(fits[1])
+
+
+def _grid_fields(flows: tuple[Tensor, ...], small: tuple[int, int]) -> tuple[Tensor, ...]:
+    return tuple(resize_flow(f.detach(), small) for f in flows)
+
+
+def motion_trust(ref: Tensor, lin_a: Tensor, lin_b: Tensor, own: tuple[Tensor, Tensor],
+                 motion_a: Tensor, motion_b: Tensor, scale: int = 1) -> Tensor:
+    """(B,) the share of the reference's clipped pixels that both neighbours see where they
+    agree with the fitted pair at least as well as with the own flows, and well (the test of
+    :func:`fill_global_motion` with a margin of zero); 0 where there is no such pixel. Over the
+    whole frame, before any tiling: :func:`fill_global_motion` fills the band only one
+    neighbour sees where this is at least :data:`TRUST_MIN`.
+
+    Args:
+        ref, lin_a, lin_b: (B, 3, H, W) linear values of the reference and the two neighbours.
+        own: the flows ref->a and ref->b, each (B, 2, H, W).
+        motion_a, motion_b: (B, 3, 3) the homographies fitted to them.
+        scale: the flow grid's pixels.
+    """
+    size = tuple(ref.shape[-2:])
+    small = grid_size(size, scale)
+    with torch.no_grad():
+        fits = _grid_fields((motion_field(motion_a, size), motion_field(motion_b, size)), small)
+        own_err, fit_err, clipped, oof_a, oof_b = _agreement(
+            downsampled((ref, lin_a, lin_b), scale), _grid_fields(own, small), fits)
+        seen = (clipped > 0.5) & (oof_a < 0.5) & (oof_b < 0.5)
+        ok = seen & (fit_err <= own_err) & (fit_err < AGREE_MAX)
+        return ok.flatten(1).sum(1).to(ref.dtype) / seen.flatten(1).sum(1).clamp_min(1)
+
+
 def fill_global_motion(ref: Tensor, lin_a: Tensor, lin_b: Tensor, flows: tuple[Tensor, ...],
                        motion_a: Tensor, motion_b: Tensor, darker: Tensor, scale: int = 1,
-                       small_images: tuple[Tensor, Tensor, Tensor] | None = None
-                       ) -> tuple[Tensor, ...]:
+                       small_images: tuple[Tensor, Tensor, Tensor] | None = None,
+                       trust: Tensor | None = None) -> tuple[Tensor, ...]:
     """The reference's flows and its neighbours' backward flows with the fitted hypothesis
     where the neighbours pick it (module docstring).
 
@@ -250,36 +443,40 @@ def fill_global_motion(ref: Tensor, lin_a: Tensor, lin_b: Tensor, flows: tuple[T
         scale: test at 1/scale of the frame (the flow grid) and upsample the masks.
         small_images: ``ref``, ``lin_a``, ``lin_b`` already area-downsampled to 1/scale
             (:func:`~hdrnet.models.unseen.downsampled`), if the caller has them.
+        trust: (B,) :func:`motion_trust` of the whole frame; where it reaches
+            :data:`TRUST_MIN` the fits also fill the band only one neighbour sees (None: never).
 
     Returns:
         the four flows, replaced where picked.
     """
     size = tuple(ref.shape[-2:])
     small = grid_size(size, scale)
-    small_ref, small_a, small_b = small_images or downsampled((ref, lin_a, lin_b), scale)
+    small_images = small_images or downsampled((ref, lin_a, lin_b), scale)
     fa, fb, fa_back, fb_back = flows
     ga, gb = motion_field(motion_a, size).to(fa.dtype), motion_field(motion_b, size).to(fa.dtype)
     with torch.no_grad():
-        ga_s, gb_s = resize_flow(ga, small), resize_flow(gb, small)
-        fa_s, fb_s = resize_flow(fa.detach(), small), resize_flow(fb.detach(), small)
-        code_a = CANONICAL.forward(small_a.clamp(0.0, 1.0))
-        code_b = CANONICAL.forward(small_b.clamp(0.0, 1.0))
-        own = box_difference(backward_warp(code_a, fa_s), backward_warp(code_b, fb_s))
-        agree = box_difference(backward_warp(code_a, ga_s), backward_warp(code_b, gb_s))
-        better = (agree < own - MARGIN) & (agree < AGREE_MAX)
-        pick = (darker.view(-1, 1, 1, 1) & better).to(ref.dtype)
-        pick = pick * unseen_mask(small_ref, torch.ones_like(darker, dtype=ref.dtype))
-        pick = pick * (1.0 - out_of_frame(ga_s)) * (1.0 - out_of_frame(gb_s))
-        if not bool(pick.amax() > 0):
+        own_err, fit_err, clipped, oof_a, oof_b = _agreement(
+            small_images, _grid_fields((fa, fb), small), _grid_fields((ga, gb), small))
+        # tested: both warps inside the frame, the neighbours agree better and well
+        tested = ((fit_err < own_err - MARGIN) & (fit_err < AGREE_MAX)).to(ref.dtype)
+        tested = tested * (1.0 - oof_a) * (1.0 - oof_b)
+        # untestable but trusted: exactly one warp leaves the frame; that neighbour's flow stays
+        one_sided = torch.zeros_like(tested, dtype=torch.bool)
+        if trust is not None:
+            one_sided = ((oof_a > 0.5) ^ (oof_b > 0.5)) & (trust >= TRUST_MIN).view(-1, 1, 1, 1)
+        gate = darker.view(-1, 1, 1, 1).to(ref.dtype) * clipped
+        pick_a = gate * torch.maximum(tested, one_sided * (1.0 - oof_a))
+        pick_b = gate * torch.maximum(tested, one_sided * (1.0 - oof_b))
+        if not bool(torch.maximum(pick_a, pick_b).amax() > 0):
             return flows
         ia = motion_field(inverse_homography(motion_a), size).to(fa.dtype)
         ib = motion_field(inverse_homography(motion_b), size).to(fa.dtype)
         # the same pixels on each neighbour's grid: where the inverse motion lands in the pick
-        masks = [pick, backward_warp(pick, resize_flow(ia, small)),
-                 backward_warp(pick, resize_flow(ib, small))]
+        masks = [pick_a, pick_b, backward_warp(pick_a, resize_flow(ia, small)),
+                 backward_warp(pick_b, resize_flow(ib, small))]
         if small != size:
             masks = [F.interpolate(m, size=size, mode="bilinear", align_corners=False)
                      for m in masks]
-    m_ref, m_a, m_b = masks
-    return (torch.lerp(fa, ga, m_ref), torch.lerp(fb, gb, m_ref),
+    m_ref_a, m_ref_b, m_a, m_b = masks
+    return (torch.lerp(fa, ga, m_ref_a), torch.lerp(fb, gb, m_ref_b),
             torch.lerp(fa_back, ia, m_a), torch.lerp(fb_back, ib, m_b))

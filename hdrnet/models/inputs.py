@@ -136,12 +136,16 @@ class Flows:
         motion: (B, N, 3, 3) a homography fitted to each reference -> frame flow over the
             whole frame, in the frame's pixel coordinates (the identity at the reference), for
             the global motion hypothesis (:mod:`hdrnet.models.global_motion`); None: none.
+        motion_trust: (B, K-1) the fits' :func:`~hdrnet.models.global_motion.motion_trust`
+            per missing exposure, over the whole frame; None: the fits never fill where only
+            one neighbour sees.
     """
 
     ref_to: PerFrame
     to_ref: PerFrame
     between: Tensor | None = None
     motion: Tensor | None = None
+    motion_trust: Tensor | None = None
 
     def stacked(self, box: Box | None = None) -> Flows:
         """The same flows as window tensors, cropped to ``box`` if given (the homographies
@@ -156,7 +160,7 @@ class Flows:
 
                 motion = shift_homography(motion, x0, y0)
         return Flows(stack_window(self.ref_to, box), stack_window(self.to_ref, box), between,
-                     motion)
+                     motion, self.motion_trust)
 
     def fields(self) -> Sequence[Tensor]:
         """Every flow field, per frame or stacked (for the largest displacement of a region)."""

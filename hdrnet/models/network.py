@@ -19,7 +19,7 @@ from torch import Tensor, nn
 from hdrnet.cycle import frames_per_sample, group_offsets
 from hdrnet.models.candidates import merge_candidates
 from hdrnet.models.flow_net import MultiExposureFlowNet
-from hdrnet.models.global_motion import fill_global_motion, fit_motions, with_global_candidate
+from hdrnet.models.global_motion import fill_global_motion, window_motions, with_global_candidate
 from hdrnet.models.heads import MergeHead, RefineHead
 from hdrnet.models.hypotheses import refine_flows, select_flows
 from hdrnet.models.inputs import (
@@ -251,12 +251,12 @@ class HDRNet(nn.Module):
         """Whether the global motion hypothesis runs (configured and not switched off)."""
         return self.global_motion and ablation.global_motion
 
-    def window_motions(self, ref: Tensor, ref_to: list[Tensor], scales: Scales = NATIVE
-                       ) -> Tensor:
-        """Homographies (B, N, 3, 3) fitted to the reference's flows to the N frames of a window over
-        the whole frame (:func:`hdrnet.models.global_motion.fit_motions`): ``ref`` (B, 3, H, W)
-        linear, ``ref_to`` the N flows (B, 2, H, W), the reference's own (zero) included."""
-        return fit_motions(ref, ref_to, self.flow_scale * scales.flow)
+    def window_motions(self, lin: list[Tensor], ev: Tensor, ref_to: list[Tensor],
+                       scales: Scales = NATIVE) -> tuple[Tensor, Tensor]:
+        """:func:`hdrnet.models.global_motion.window_motions` of a window's N frames ``lin``
+        (B, 3, H, W), ``ev`` (B, N) and reference flows ``ref_to`` (its own, zero, included)."""
+        return window_motions(lin, ev, ref_to, self.flow_scale * scales.flow,
+                              self.group_frames(len(lin)))
 
     # ------------------------------------------------------------------ graph
     def forward(self, frames: Frames, flows: Flows | None = None, *, scales: Scales = NATIVE,
@@ -347,9 +347,10 @@ class HDRNet(nn.Module):
         ref_to = neighbours_to_window(f_src_to, m, b)
         # the global motion fits, needed only where a neighbour is darker (as the stream does)
         darker = bool((ev[:, others] < ev[:, c:c + 1]).any())
-        motion = (self.window_motions(lin[:, c], list(ref_to.unbind(1)), scales)
-                  if self.fits_motion(ablation) and darker else None)
-        flows = Flows(ref_to, neighbours_to_window(f_to_src, m, b), between, motion)
+        motion, trust = (self.window_motions(list(lin.unbind(1)), ev, list(ref_to.unbind(1)),
+                                             scales)
+                         if self.fits_motion(ablation) and darker else (None, None))
+        flows = Flows(ref_to, neighbours_to_window(f_to_src, m, b), between, motion, trust)
         if not levels:
             return flows, {}
         return flows, {  # rows: ref->neighbours, then neighbours->ref
@@ -439,7 +440,8 @@ class HDRNet(nn.Module):
             fa, fb, fa_back, fb_back = fill_global_motion(
                 rep(ref), grp(lin, ia), grp(lin, ib), (fa, fb, fa_back, fb_back),
                 grp_motion(flows.motion, ia), grp_motion(flows.motion, ib), darker,
-                scale=grid, small_images=small)
+                scale=grid, small_images=small, trust=None if flows.motion_trust is None
+                else flows.motion_trust.transpose(0, 1).reshape(k * b))
         if small is not None and intermediates:  # the filled flows, for the caller (window tensors)
             flow_ref_to, flow_to_ref = flow_ref_to.clone(), flow_to_ref.clone()
             for g, (i, j) in enumerate(zip(ia, ib)):
