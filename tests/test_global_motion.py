@@ -74,10 +74,12 @@ def test_fit_recovers_a_turning_camera_that_no_affine_motion_explains() -> None:
 
 
 def _texture(h: int, w: int, seed: int = 2) -> Tensor:
-    """(1, 1, h, w) smooth random texture in [0.1, 0.9]."""
+    """(1, 1, h, w) random texture in [0.1, 0.9] with detail at 4 to 16 px, as natural images
+    have at every scale."""
     g = torch.Generator().manual_seed(seed)
-    coarse = torch.rand(1, 1, h // 4, w // 4, generator=g)
-    return 0.1 + 0.8 * F.interpolate(coarse, size=(h, w), mode="bicubic").clamp(0, 1)
+    octaves = [F.interpolate(torch.rand(1, 1, h // f, w // f, generator=g), size=(h, w),
+                             mode="bicubic") for f in (4, 8, 16)]
+    return 0.1 + 0.8 * (sum(octaves) / len(octaves)).clamp(0, 1)
 
 
 def test_image_alignment_recovers_a_turning_camera_from_a_rough_start() -> None:
