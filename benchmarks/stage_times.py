@@ -53,10 +53,14 @@ def main() -> None:
         setattr(owner, name, wrapper)
 
     for name in ("warp_with_mask", "fill_occlusions", "select_flows", "refine_flows",
-                 "unseen_fields", "fill_unseen"):
+                 "unseen_fields", "fill_unseen", "fill_global_motion", "with_global_candidate"):
         timed(network, name)
+    import hdrnet.models.global_motion as global_motion
+    for name in ("align_homography", "motion_trust"):
+        timed(global_motion, name)
     net = rec.net
-    for name in ("pair_flows", "_flow_pyramid", "merge_candidates", "reconstruct"):
+    for name in ("pair_flows", "_flow_pyramid", "merge_candidates", "reconstruct",
+                 "window_motions"):
         timed(net, name)
     timed(net.refine, "forward", "refine head")
     timed(net.merge, "forward", "merge head")

@@ -167,7 +167,8 @@ def fit_homography(flow: Tensor, weight: Tensor, step: int = 1,
 
 
 def fit_motions(ref: Tensor, ref_to: list[Tensor], grid: int = 1,
-                frames: list[Tensor | None] | None = None, gains: Tensor | None = None) -> Tensor:
+                frames: list[Tensor | None] | None = None, gains: Tensor | None = None,
+                small: list[Tensor] | None = None) -> Tensor:
     """Homographies (B, M, 3, 3) fitted to the reference's flows to M frames over the whole
     frame, where the reference is well exposed (its :func:`~hdrnet.models.unseen.unseen_mask`
     on the flow grid below :data:`FIT_CLIPPED_MAX`), each then refined on the images
@@ -178,32 +179,47 @@ def fit_motions(ref: Tensor, ref_to: list[Tensor], grid: int = 1,
         ref_to: M flows (B, 2, H, W) from the reference.
         grid: the flow grid's pixels (the samples are FIT_STEP of them apart).
         frames: the M frames' linear values (B, 3, H, W), None where nothing is to refine
-            (the reference itself).
+            (the reference itself, whose motion is then the identity).
         gains: (B, M) each frame's exposure ratio to the reference, 2^(EV_ref - EV).
+        small: the reference (first) and ``frames`` (None kept) already area-downsampled to
+            the flow grid (:func:`~hdrnet.models.unseen.downsampled`), if the caller has them.
     """
     with torch.no_grad():
-        (lo,) = downsampled((ref,), grid)
+        lo = small[0] if small is not None else downsampled((ref,), grid)[0]
         ones = torch.ones(ref.shape[0], dtype=ref.dtype, device=ref.device)
         clipped = unseen_mask(lo, ones)
         weight = (clipped[..., ::FIT_STEP, ::FIT_STEP] < FIT_CLIPPED_MAX).to(ref.dtype)
         step = FIT_STEP * grid
-        homs = [fit_homography(f[..., ::step, ::step][..., :weight.shape[-2], :weight.shape[-1]],
-                               weight, step, FIT_SCALE * grid) for f in ref_to]
+        identity = torch.eye(3, dtype=_at_least_float32(ref.dtype),
+                             device=ref.device).expand(ref.shape[0], 3, 3)
+        homs = [identity if frames is not None and frames[i] is None else
+                fit_homography(f[..., ::step, ::step][..., :weight.shape[-2], :weight.shape[-1]],
+                               weight, step, FIT_SCALE * grid) for i, f in enumerate(ref_to)]
         if frames is not None:
             src = _luma_code(lo)
             well = ((clipped < FIT_CLIPPED_MAX) & (src > ALIGN_DARK)).to(lo.dtype)
-            # a flow-grid pixel x is the frame's grid * x + (grid - 1) / 2
-            to_frame = torch.tensor([[grid, 0.0, (grid - 1) / 2], [0.0, grid, (grid - 1) / 2],
-                                     [0.0, 0.0, 1.0]], dtype=torch.float64, device=ref.device)
+            to_frame = _grid_to_frame(grid, ref.device)
             for i, frame in enumerate(frames):
                 if frame is None:
                     continue
-                (small,) = downsampled((frame,), grid)
-                dst = _luma_code(small * gains[:, i].view(-1, 1, 1, 1))
-                on_grid = _matrix_op(lambda m: torch.linalg.inv(to_frame) @ m @ to_frame, homs[i])
-                aligned = align_homography(src, dst, on_grid, well * (1.0 - unseen_mask(small, ones)))
+                there = small[1 + i] if small is not None else downsampled((frame,), grid)[0]
+                dst = _luma_code(there * gains[:, i].view(-1, 1, 1, 1))
+                aligned = align_homography(src, dst, _on_grid(homs[i], grid),
+                                           well * (1.0 - unseen_mask(there, ones)))
                 homs[i] = _matrix_op(lambda m: to_frame @ m @ torch.linalg.inv(to_frame), aligned)
         return torch.stack(homs, 1)
+
+
+def _grid_to_frame(grid: int, device: torch.device) -> Tensor:
+    """(3, 3) float64: a flow-grid pixel x is the frame's grid * x + (grid - 1) / 2."""
+    return torch.tensor([[grid, 0.0, (grid - 1) / 2], [0.0, grid, (grid - 1) / 2],
+                         [0.0, 0.0, 1.0]], dtype=torch.float64, device=device)
+
+
+def _on_grid(hom: Tensor, grid: int) -> Tensor:
+    """Homographies (..., 3, 3) of the frame's pixels in the flow grid's pixels."""
+    to_frame = _grid_to_frame(grid, hom.device)
+    return _matrix_op(lambda m: torch.linalg.inv(to_frame) @ m @ to_frame, hom)
 
 
 def window_motions(lin: list[Tensor], ev: Tensor, ref_to: list[Tensor], grid: int,
@@ -221,10 +237,13 @@ def window_motions(lin: list[Tensor], ev: Tensor, ref_to: list[Tensor], grid: in
     """
     c = len(lin) // 2
     gains = torch.exp2(ev[:, c:c + 1] - ev).to(lin[c].dtype)
-    motion = fit_motions(lin[c], ref_to, grid, [x if i != c else None for i, x in enumerate(lin)],
-                         gains)
+    small = downsampled(tuple(lin), grid)  # every frame once on the flow grid
+    others = [x if i != c else None for i, x in enumerate(lin)]
+    motion = fit_motions(lin[c], ref_to, grid, others, gains,
+                         [small[c]] + [x if i != c else None for i, x in enumerate(small)])
     trust = [motion_trust(lin[c], lin[i], lin[j], (ref_to[i], ref_to[j]), motion[:, i],
-                          motion[:, j], grid) for i, j in zip(*groups)]
+                          motion[:, j], grid, (small[c], small[i], small[j]))
+             for i, j in zip(*groups)]
     return motion, torch.stack(trust, 1)
 
 
@@ -409,7 +428,8 @@ def _grid_fields(flows: tuple[Tensor, ...], small: tuple[int, int]) -> tuple[Ten
 
 
 def motion_trust(ref: Tensor, lin_a: Tensor, lin_b: Tensor, own: tuple[Tensor, Tensor],
-                 motion_a: Tensor, motion_b: Tensor, scale: int = 1) -> Tensor:
+                 motion_a: Tensor, motion_b: Tensor, scale: int = 1,
+                 small_images: tuple[Tensor, Tensor, Tensor] | None = None) -> Tensor:
     """(B,) the share of the reference's clipped pixels that both neighbours see where they
     agree with the fitted pair at least as well as with the own flows, and well (the test of
     :func:`fill_global_motion` with a margin of zero); 0 where there is no such pixel. Over the
@@ -421,13 +441,16 @@ def motion_trust(ref: Tensor, lin_a: Tensor, lin_b: Tensor, own: tuple[Tensor, T
         own: the flows ref->a and ref->b, each (B, 2, H, W).
         motion_a, motion_b: (B, 3, 3) the homographies fitted to them.
         scale: the flow grid's pixels.
+        small_images: ``ref``, ``lin_a``, ``lin_b`` already on the flow grid, if the caller
+            has them.
     """
-    size = tuple(ref.shape[-2:])
-    small = grid_size(size, scale)
+    small = grid_size(tuple(ref.shape[-2:]), scale)
     with torch.no_grad():
-        fits = _grid_fields((motion_field(motion_a, size), motion_field(motion_b, size)), small)
+        fits = tuple(motion_field(_on_grid(m, scale), small).to(ref.dtype)
+                     for m in (motion_a, motion_b))
         own_err, fit_err, clipped, oof_a, oof_b = _agreement(
-            downsampled((ref, lin_a, lin_b), scale), _grid_fields(own, small), fits)
+            small_images or downsampled((ref, lin_a, lin_b), scale), _grid_fields(own, small),
+            fits)
         seen = (clipped > 0.5) & (oof_a < 0.5) & (oof_b < 0.5)
         ok = seen & (fit_err <= own_err) & (fit_err < AGREE_MAX)
         return ok.flatten(1).sum(1).to(ref.dtype) / seen.flatten(1).sum(1).clamp_min(1)
