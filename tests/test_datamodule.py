@@ -343,7 +343,28 @@ def test_datamodule_with_hdr_root(tmp_path):
     assert batch["has_flow"].sum() == 2  # half synthetic (flow), half re-exposed HDR video
 
 
+def test_datamodule_mixes_in_panning_samples():
+    from hdrnet.data.datasets import PanningHDRVideoDataset
+
+    dm = HDRVideoDataModule(crop_size=64, train_samples=8, batch_size=8, num_workers=0,
+                            max_motion=32.0, pan_fraction=0.25)
+    dm.setup("fit")
+    pans = dm.train_set.datasets[1]
+    assert isinstance(pans, PanningHDRVideoDataset) and len(pans) == 2
+    assert pans.pan_range == (0.0, 8.0) and pans.ev_jitter == 0.5  # 32 px at 256², 64² crops
+    batch = next(iter(dm.train_dataloader()))  # both kinds collate into one batch
+    assert batch["ldr"].shape == (8, 3, 3, 64, 64) and bool(batch["has_flow"].all())
+    # each pan turns at its own rate within the range (the flow at the frame centre)
+    centre = [float(pans[i]["flow_ref_to"][0, 0, 31:33, 31:33].mean()) for i in range(2)]
+    assert all(0.0 < abs(v) <= 8.0 * 1.01 for v in centre)
+    assert abs(abs(centre[0]) - abs(centre[1])) > 1e-3
+    plain = HDRVideoDataModule(crop_size=32, train_samples=4, num_workers=0)
+    plain.setup("fit")
+    assert not isinstance(plain.train_set, torch.utils.data.ConcatDataset)
+
+
 @pytest.mark.parametrize("kwargs, message", [
+    ({"pan_fraction": 1.5}, "pan_fraction"),
     ({"exposures": [-2.0]}, "two distinct"),
     ({"exposures": [-2.0, -2.0]}, "two distinct"),
     ({"exposures": [-2.0, float("nan")]}, "finite"),

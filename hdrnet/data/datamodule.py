@@ -12,10 +12,11 @@ from torch.utils.data import ConcatDataset, DataLoader, Dataset
 from hdrnet.data.datasets import (
     SEED_STRIDE,
     HDRFolderDataset,
+    PanningHDRVideoDataset,
     SyntheticHDRVideoDataset,
     frames_per_sample,
 )
-from hdrnet.data.synthetic import SceneConfig
+from hdrnet.data.synthetic import MOTION_REFERENCE_SIZE, SceneConfig
 
 __all__ = ["HDR_FOLDER_FRACTION", "MIN_CROP_SIZE", "SPLIT_OFFSETS", "HDRVideoDataModule"]
 
@@ -27,6 +28,9 @@ SPLIT_OFFSETS = {"train": 0, "val": 1, "test": 2}
 MIN_CROP_SIZE = 32
 #: Share of training samples drawn from ``hdr_root`` when it is given.
 HDR_FOLDER_FRACTION = 0.5
+#: The panning training samples' dataset seed is the train split's plus this (a seed no split
+#: of any base seed below 1000 uses: splits are 3 * seed + 0..2).
+PAN_SEED_OFFSET = 3000
 
 
 class HDRVideoDataModule(L.LightningDataModule):
@@ -54,6 +58,11 @@ class HDRVideoDataModule(L.LightningDataModule):
             pixels per frame at 256² (scaled to ``crop_size``); None uses ``motion``.
         photo_probability: chance that a scene layer's albedo is a bundled photograph
             (:mod:`hdrnet.data.photos`), in every split.
+        pan_fraction: share of the synthetic training samples that are a panning camera over a
+            wide static scene (:class:`~hdrnet.data.datasets.PanningHDRVideoDataset`: every
+            frame moves by a homography, as in real panning shots), turning at 0 to
+            ``max_motion`` (or the ``motion`` preset) pixels per frame at 256², scaled to the
+            crop; validation and test stay as they are.
 
     Example:
         >>> dm = HDRVideoDataModule(crop_size=64, train_samples=4, batch_size=2, num_workers=0)
@@ -78,6 +87,7 @@ class HDRVideoDataModule(L.LightningDataModule):
         hdr_root: str | None = None,
         max_motion: float | None = None,
         photo_probability: float = 0.0,
+        pan_fraction: float = 0.0,
     ) -> None:
         super().__init__()
         try:
@@ -123,6 +133,9 @@ class HDRVideoDataModule(L.LightningDataModule):
             raise ValueError(f"max_motion must be a finite number >= 0, got {max_motion}")
         self.max_motion = max_motion
         self.scene = SceneConfig(photo_probability=photo_probability)  # validates it
+        if not 0.0 <= pan_fraction <= 1.0:
+            raise ValueError(f"pan_fraction must be in [0, 1], got {pan_fraction}")
+        self.pan_fraction = float(pan_fraction)
         self.train_set: Dataset | None = None
         self.val_set: Dataset | None = None
         self.test_set: Dataset | None = None
@@ -155,11 +168,28 @@ class HDRVideoDataModule(L.LightningDataModule):
             motion_range=(0.0, self.max_motion) if train and self.max_motion is not None else None,
         )
 
+    def _synthetic_mix(self, num_samples: int) -> Dataset:
+        """The synthetic training samples: layered clips and, by ``pan_fraction``, pans (from
+        a dataset seed of their own, so they never repeat a layered clip's scene)."""
+        n_pan = int(round(num_samples * self.pan_fraction))
+        if n_pan == 0:
+            return self._synthetic("train", num_samples)
+        reach = self.max_motion if self.max_motion is not None else SceneConfig(
+            height=MOTION_REFERENCE_SIZE, width=MOTION_REFERENCE_SIZE, motion=self.motion
+        ).motion_px()
+        scaled = min(reach * self.crop_size / MOTION_REFERENCE_SIZE, self.crop_size / 4)
+        pans = PanningHDRVideoDataset(
+            n_pan, self.crop_size, self.exposures, seed=self.split_seed("train") + PAN_SEED_OFFSET,
+            scene=self.scene, pan_range=(0.0, scaled), ev_jitter=self.ev_jitter)
+        if n_pan == num_samples:
+            return pans
+        return ConcatDataset([self._synthetic("train", num_samples - n_pan), pans])
+
     def setup(self, stage: str | None = None) -> None:
         """Build the datasets the stage needs (``fit``, ``validate``, ``test`` or None: all)."""
         if stage in (None, "fit") and self.train_set is None:
             if self.hdr_root is None:
-                self.train_set = self._synthetic("train", self.train_samples)
+                self.train_set = self._synthetic_mix(self.train_samples)
             else:
                 n_folder = max(1, int(self.train_samples * HDR_FOLDER_FRACTION))
                 n_synth = max(1, self.train_samples - n_folder)
@@ -172,7 +202,7 @@ class HDRVideoDataModule(L.LightningDataModule):
                     ev_jitter=self.ev_jitter,
                     augment=self.augment,
                 )
-                self.train_set = ConcatDataset([self._synthetic("train", n_synth), folder])
+                self.train_set = ConcatDataset([self._synthetic_mix(n_synth), folder])
         if stage in (None, "fit", "validate") and self.val_set is None:
             self.val_set = self._synthetic("val", self.val_samples)
         if stage in (None, "test") and self.test_set is None:

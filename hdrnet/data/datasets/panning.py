@@ -59,6 +59,10 @@ class PanningHDRVideoDataset(_SeededDataset):
         pan: the image motion at the frame centre, pixels per frame (the turn rate).
         scene: the scene distribution (its size and motion are set here).
         phase: the reference's position in the cycle for every sample (None: cycling).
+        pan_range: if given, (lo, hi) pixels per frame at the frame's size: each sample draws
+            its turn rate uniformly from it and turns left or right at random (overrides
+            ``pan``; for training).
+        ev_jitter: a per-sample offset ~ U(-ev_jitter, ev_jitter) of the whole cycle.
 
     Example:
         >>> ds = PanningHDRVideoDataset(1, (64, 96), (-2.0, 1.0), seed=5, pan=4.0)
@@ -68,11 +72,22 @@ class PanningHDRVideoDataset(_SeededDataset):
 
     def __init__(self, num_samples: int, size: int | Sequence[int], exposures: Sequence[float],
                  seed: int, pan: float = 6.0, scene: SceneConfig | None = None,
-                 phase: int | None = None) -> None:
+                 phase: int | None = None, pan_range: tuple[float, float] | None = None,
+                 ev_jitter: float = 0.0) -> None:
         super().__init__(num_samples, exposures, seed)
         self.size = _check_size(size)
-        if not 0.0 <= float(pan) <= self.size[1] / 4:
-            raise ValueError(f"pan must be in [0, {self.size[1] / 4:g}] px per frame, got {pan}")
+        limit = self.size[1] / 4
+        if not 0.0 <= float(pan) <= limit:
+            raise ValueError(f"pan must be in [0, {limit:g}] px per frame, got {pan}")
+        if pan_range is not None:
+            lo, hi = (float(v) for v in pan_range)
+            if not 0.0 <= lo <= hi <= limit:
+                raise ValueError(f"pan_range must be 0 <= lo <= hi <= {limit:g} px per frame, "
+                                 f"got {pan_range}")
+            pan_range = (lo, hi)
+        if not (ev_jitter >= 0 and math.isfinite(ev_jitter)):
+            raise ValueError(f"ev_jitter must be a finite number >= 0, got {ev_jitter}")
+        self.pan_range, self.ev_jitter = pan_range, float(ev_jitter)
         if phase is not None and not (isinstance(phase, int) and 0 <= phase < len(self.exposures)):
             raise ValueError(f"phase must be None or 0..{len(self.exposures) - 1}, got {phase!r}")
         self.pan, self.phase = float(pan), phase
@@ -87,7 +102,13 @@ class PanningHDRVideoDataset(_SeededDataset):
         h, w = self.size
         focal = (w / 2) / math.tan(math.radians(FIELD_OF_VIEW / 2))
         centre = ((w - 1) / 2, (h - 1) / 2)
-        rate = math.atan(self.pan / focal)  # radians per frame: `pan` px at the centre
+        pan = self.pan
+        if self.pan_range is not None:  # drawn from its own stream: the rest stays as it was
+            draw = torch.Generator().manual_seed(2 * seed + 2)
+            lo, hi = self.pan_range
+            pan = (lo + (hi - lo) * float(torch.rand((), generator=draw)))
+            pan = pan if float(torch.rand((), generator=draw)) < 0.5 else -pan
+        rate = math.atan(pan / focal)  # radians per frame: `pan` px at the centre
         homs = [turning_homography(rate * (i - c), focal, centre) for i in range(n)]
         # every frame's pixels in the reference view's image plane, and a scene that holds them
         where = [_apply(hom, (h, w)) for hom in homs]
@@ -120,7 +141,7 @@ class PanningHDRVideoDataset(_SeededDataset):
             outside = ((target[0] < 0) | (target[0] > w - 1) | (target[1] < 0)
                        | (target[1] > h - 1))
             occ_ref_to[i, 0] = outside.float()
-        evs, oracle_ev = self._pattern(index, generator, 0.0, n)
+        evs, oracle_ev = self._pattern(index, generator, self.ev_jitter, n)
         camera = random_camera(generator)
         return make_sample(hdr_frames, evs, oracle_ev, camera, generator,
                            (flow_ref_to, flow_to_ref, occ_ref_to))
