@@ -86,9 +86,9 @@ AGREE_MAX = 0.05
 #: photo windows: 0.5 and 0.8 gave 38.96 and 38.74 dB PSNR-L on a fast pan; without the test
 #: the layered scenes' fast rows lost 0.33 dB PSNR-T at 256²)
 TRUST_MIN = 0.5
-#: :func:`align_homography`: pyramid levels (halvings of the flow grid), Gauss-Newton rounds per
-#: level, the Cauchy weights' scale (code units), and the darkest reference luminance (code)
-#: it reads (darker pixels are the amplified noise of the darker neighbour)
+#: :func:`align_homography`: pyramid levels (the flow grid and its halvings), Gauss-Newton
+#: rounds per level, the Cauchy weights' scale (code units), and the darkest reference
+#: luminance (code) it reads (darker pixels are the amplified noise of the darker neighbour)
 ALIGN_LEVELS = 3
 ALIGN_ITERS = 5
 #: rounds on the finest level, which costs four times the next (the coarser levels have
@@ -257,10 +257,11 @@ def align_homography(src: Tensor, dst: Tensor, hom: Tensor, weight: Tensor,
                      scale: float = ALIGN_SCALE, fine_iters: int = ALIGN_FINE_ITERS) -> Tensor:
     """Homographies (B, 3, 3) refined so that ``dst`` warped by them matches ``src``: robust
     Gauss-Newton (Cauchy weights of the residual, ``scale``) on the eight parameters, coarse to
-    fine over ``levels`` halvings, from ``hom`` (``iters`` rounds per level, ``fine_iters`` on
-    the finest). Each row keeps the refinement only where its robust cost at full resolution,
-    over the pixels both keep inside the frame, is lower. The images' sums run in float32,
-    the 8x8 solves and the homographies in float64.
+    fine over ``levels`` pyramid levels (the images and their halvings, none below 32 px),
+    from ``hom`` (``iters`` rounds per level, ``fine_iters`` on the finest). Each row keeps
+    the refinement only where its robust cost at full resolution, over the pixels both keep
+    inside the frame, is lower. The images' sums run in float32, the 8x8 solves and the
+    homographies in float64.
 
     Args:
         src, dst: (B, 1, h, w) images in one photometric domain (e.g. exposure-matched codes).
@@ -424,6 +425,7 @@ def _agreement(small: tuple[Tensor, Tensor, Tensor], own: tuple[Tensor, Tensor],
 
 
 def _grid_fields(flows: tuple[Tensor, ...], small: tuple[int, int]) -> tuple[Tensor, ...]:
+    """Full-resolution flows resized to the flow grid ``small`` (no gradients)."""
     return tuple(resize_flow(f.detach(), small) for f in flows)
 
 
