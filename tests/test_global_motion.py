@@ -9,9 +9,9 @@ import torch.nn.functional as F
 from conftest import tiny_net
 from torch import Tensor
 
+from hdrnet.models.alignment import align_homography
 from hdrnet.models.global_motion import (
     TRUST_MIN,
-    align_homography,
     fill_global_motion,
     fit_homography,
     fit_motions,

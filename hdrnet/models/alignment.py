@@ -1,0 +1,105 @@
+"""Image registration by a homography: :func:`align_homography`.
+
+Robust Gauss-Newton on the eight parameters of a homography, coarse to fine over an image
+pyramid, in grid_sample's normalised coordinates (the same at every level), with Cauchy
+weights of the residual: the forward-additive Lucas-Kanade scheme of image alignment. The
+global motion hypothesis (:mod:`hdrnet.models.global_motion`) refines its flow-fitted
+homographies with it. Nothing here has weights or gradients.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor
+
+__all__ = ["align_homography", "ALIGN_LEVELS", "ALIGN_ITERS", "ALIGN_FINE_ITERS", "ALIGN_SCALE"]
+
+#: pyramid levels (the image and its halvings), Gauss-Newton rounds per level, and the Cauchy
+#: weights' scale (code units)
+ALIGN_LEVELS = 3
+ALIGN_ITERS = 5
+#: rounds on the finest level, which costs four times the next (the coarser levels have
+#: done the long way by then)
+ALIGN_FINE_ITERS = 2
+ALIGN_SCALE = 0.03
+
+
+def align_homography(src: Tensor, dst: Tensor, hom: Tensor, weight: Tensor,
+                     levels: int = ALIGN_LEVELS, iters: int = ALIGN_ITERS,
+                     scale: float = ALIGN_SCALE, fine_iters: int = ALIGN_FINE_ITERS) -> Tensor:
+    """Homographies (B, 3, 3) refined so that ``dst`` warped by them matches ``src``: robust
+    Gauss-Newton (Cauchy weights of the residual, ``scale``) on the eight parameters, coarse to
+    fine over ``levels`` pyramid levels (the images and their halvings, none below 32 px),
+    from ``hom`` (``iters`` rounds per level, ``fine_iters`` on the finest). Each row keeps
+    the refinement only where its robust cost at full resolution, over the pixels both keep
+    inside the frame, is lower. The images' sums run in float32, the 8x8 solves and the
+    homographies in float64.
+
+    Args:
+        src, dst: (B, 1, h, w) images in one photometric domain (e.g. exposure-matched codes).
+        hom: (B, 3, 3) the start, mapping a pixel of ``src`` to its match in ``dst``.
+        weight: (B, 1, h, w) how much each pixel of ``src`` counts (0: not at all).
+    """
+    with torch.no_grad(), torch.autocast(src.device.type, enabled=False):
+        b, _, h, w = src.shape
+        kw = {"dtype": torch.float64, "device": src.device}
+        # grid_sample's normalised coordinates (align_corners=False), the same at every level
+        norm = torch.tensor([[2.0 / w, 0.0, 1.0 / w - 1.0], [0.0, 2.0 / h, 1.0 / h - 1.0],
+                             [0.0, 0.0, 1.0]], **kw)
+        start = norm @ hom.double() @ torch.linalg.inv(norm)
+        start = start / start[:, 2:, 2:]
+        pyramid = [(src.float(), dst.float(), weight.float())]
+        while len(pyramid) < levels and min(pyramid[-1][0].shape[-2:]) >= 32:
+            pyramid.append(tuple(F.avg_pool2d(x, 2, ceil_mode=True) for x in pyramid[-1]))
+        hn, eye = start, torch.eye(8, **kw)
+        for level, (s, d, wt0) in reversed(list(enumerate(pyramid))):
+            hl, wl = d.shape[-2:]
+            pad = F.pad(d, (1, 1, 1, 1), mode="replicate")  # gradients per normalised unit
+            stack = torch.cat([d, (pad[..., 1:-1, 2:] - pad[..., 1:-1, :-2]) * (wl / 4),
+                               (pad[..., 2:, 1:-1] - pad[..., :-2, 1:-1]) * (hl / 4)], 1)
+            wt0 = wt0.flatten(1)
+            for _ in range(fine_iters if level == 0 else iters):
+                r, inside, jac = _photometric(hn, s, stack)
+                wt = wt0 * inside / (1.0 + (r / scale) ** 2)
+                aug = torch.cat([jac, r[..., None]], -1)  # [B, P, 9]: one product for both sides
+                normal = ((aug * wt[..., None]).transpose(1, 2) @ aug).double()
+                lhs = normal[:, :8, :8]
+                lhs = lhs + 1e-6 * torch.diag_embed(lhs.diagonal(dim1=1, dim2=2)) + 1e-12 * eye
+                delta = torch.linalg.solve(lhs, normal[:, :8, 8:])[..., 0]
+                hn = hn - F.pad(delta, (0, 1)).view(b, 3, 3)
+                hn = hn / hn[:, 2:, 2:]
+        s, d, wt0 = pyramid[0]
+        r0, in0, _ = _photometric(start, s, d)
+        r1, in1, _ = _photometric(hn, s, d)
+        r0, r1 = r0.double(), r1.double()
+        counted = (wt0.flatten(1) * in0 * in1).double()
+        cost0 = (counted * torch.log1p((r0 / scale) ** 2)).sum(1)
+        cost1 = (counted * torch.log1p((r1 / scale) ** 2)).sum(1)
+        keep = (cost1 < cost0) & torch.isfinite(hn).flatten(1).all(1)
+        hn = torch.where(keep[:, None, None], hn, start)
+        out = torch.linalg.inv(norm) @ hn @ norm
+        return (out / out[:, 2:, 2:]).to(torch.promote_types(hom.dtype, torch.float32))
+
+
+def _photometric(hn: Tensor, src: Tensor, stack: Tensor) -> tuple[Tensor, Tensor, Tensor | None]:
+    """For :func:`align_homography`: the residuals (B, P) of ``stack``'s first channel warped
+    by ``hn`` (normalised coordinates) against ``src``, which warps stay inside the frame
+    (B, P), and with gradient channels in ``stack`` the Jacobian (B, P, 8)."""
+    b, _, hl, wl = src.shape
+    kw = {"dtype": src.dtype, "device": src.device}
+    u = ((2 * torch.arange(wl, **kw) + 1) / wl - 1).repeat(hl)
+    v = ((2 * torch.arange(hl, **kw) + 1) / hl - 1).repeat_interleave(wl)
+    q = hn.to(src.dtype) @ torch.stack([u, v, torch.ones_like(u)])  # [B, 3, P]
+    up, vp = q[:, 0] / q[:, 2], q[:, 1] / q[:, 2]
+    grid = torch.stack([up, vp], -1).view(b, hl, wl, 2)
+    sampled = F.grid_sample(stack, grid, mode="bilinear", padding_mode="border",
+                            align_corners=False).flatten(2)
+    r = sampled[:, 0] - src.flatten(1)
+    inside = ((up.abs() < 1) & (vp.abs() < 1)).to(src.dtype)
+    if stack.shape[1] == 1:
+        return r, inside, None
+    iu, iv = sampled[:, 1], sampled[:, 2]
+    radial = iu * up + iv * vp
+    jac = torch.stack([iu * u, iu * v, iu, iv * u, iv * v, iv, -radial * u, -radial * v], -1)
+    return r, inside, jac / q[:, 2, :, None]
