@@ -84,8 +84,9 @@ MARGIN = 0.002
 AGREE_MAX = 0.05
 #: the fits fill the band only one neighbour sees where at least this share of the clipped
 #: pixels both see passes the test above with a margin of zero (2 exposures, 384×256 paired,
-#: photo windows: 0.5 and 0.8 gave 38.96 and 38.74 dB PSNR-L on a fast pan; without the test
-#: the layered scenes' fast rows lost 0.33 dB PSNR-T at 256²)
+#: photo windows, a scratch version that took the trust from the already filled flows: 0.5
+#: and 0.8 gave 38.96 and 38.74 dB PSNR-L on a fast pan; without the test the layered scenes'
+#: fast rows lost 0.33 dB PSNR-T at 256²; docs/quality_history.md)
 TRUST_MIN = 0.5
 #: the darkest reference luminance (code) the image alignment reads (darker pixels are the
 #: amplified noise of the darker neighbour)
