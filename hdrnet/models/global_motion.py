@@ -193,7 +193,6 @@ def fit_motions(ref: Tensor, ref_to: list[Tensor], grid: int = 1,
         if frames is not None:
             src = _luma_code(lo)
             well = ((clipped < FIT_CLIPPED_MAX) & (src > ALIGN_DARK)).to(lo.dtype)
-            to_frame = _grid_to_frame(grid, ref.device)
             for i, frame in enumerate(frames):
                 if frame is None:
                     continue
@@ -201,7 +200,7 @@ def fit_motions(ref: Tensor, ref_to: list[Tensor], grid: int = 1,
                 dst = _luma_code(there * gains[:, i].view(-1, 1, 1, 1))
                 aligned = align_homography(src, dst, _on_grid(homs[i], grid),
                                            well * (1.0 - unseen_mask(there, ones)))
-                homs[i] = _matrix_op(lambda m: to_frame @ m @ torch.linalg.inv(to_frame), aligned)
+                homs[i] = _on_grid(aligned, grid, inverse=True)
         return torch.stack(homs, 1)
 
 
@@ -211,9 +210,12 @@ def _grid_to_frame(grid: int, device: torch.device) -> Tensor:
                          [0.0, 0.0, 1.0]], dtype=torch.float64, device=device)
 
 
-def _on_grid(hom: Tensor, grid: int) -> Tensor:
-    """Homographies (..., 3, 3) of the frame's pixels in the flow grid's pixels."""
+def _on_grid(hom: Tensor, grid: int, inverse: bool = False) -> Tensor:
+    """Homographies (..., 3, 3) of the frame's pixels in the flow grid's pixels (``inverse``:
+    of the grid's in the frame's)."""
     to_frame = _grid_to_frame(grid, hom.device)
+    if inverse:
+        return _matrix_op(lambda m: to_frame @ m @ torch.linalg.inv(to_frame), hom)
     return _matrix_op(lambda m: torch.linalg.inv(to_frame) @ m @ to_frame, hom)
 
 
