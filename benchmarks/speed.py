@@ -15,9 +15,14 @@ Markdown table. The clip's frames are made on demand (a function of the frame in
 a clip streamed from disk, only the frames of the current window are in memory; peak RSS is read
 when the stream ends, before the FLOP count (which runs one untiled frame). ``--tile N`` /
 ``--tile 0`` force tiling on or off (default: automatic, above 1080p); ``--no-flops`` skips the
-FLOP count.
+FLOP count. ``--baseline hdrflow`` also times, in the same subprocess, size and thread count, an
+HDRFlow-architecture network (benchmarks/hdrflow_arch.py, random weights): one frame's whole
+forward (flow net, warps, fusion net) on the same number of frames after one warm-up, and adds
+its median and the ratio of hdrnet's mean over whole exposure cycles (its throughput: its
+frames differ in cost, the baseline's do not) to that median to the table.
 
     python benchmarks/speed.py --sizes 4k --exposures 2 --frames 7 --threads 1 --no-flops
+    python benchmarks/speed.py --quick --baseline hdrflow --threads 1 --no-flops
 """
 
 from __future__ import annotations
@@ -55,9 +60,32 @@ def _matmul_peak(device: str, n: int = 2048, reps: int = 5) -> float:
     return 2 * n**3 / best / 1e9
 
 
+def _baseline(name: str, k: int, h: int, w: int, device: str, frames: int, autocast) -> dict:
+    """Median seconds per frame of a baseline network's forward for one output frame: one
+    warm-up frame, then ``frames`` timed ones, each on a new window (made outside the timer)."""
+    import torch
+    from hdrflow_arch import build, frame_inputs  # benchmarks/ is sys.path[0] for this script
+
+    assert name == "hdrflow", name
+    net = build(k).to(device)
+    times = []
+    with torch.inference_mode(), autocast():
+        for i in range(frames + 1):
+            inputs = [t.to(device) for t in frame_inputs(k, h, w, seed=i)]
+            if device.startswith("cuda"):
+                torch.cuda.synchronize()
+            t = time.perf_counter()
+            net(*inputs)
+            if device.startswith("cuda"):
+                torch.cuda.synchronize()
+            times.append(time.perf_counter() - t)
+    return {"baseline": name, "baseline_median_s": statistics.median(times[1:]),
+            "baseline_params_m": sum(p.numel() for p in net.parameters()) / 1e6}
+
+
 def _one(size: str, k: int, device: str, precision: str, threads: int, frames: int,
          model: str | None, scale: tuple[int, int] | None = None, tile: int | None = None,
-         flops: bool = True, content: str = "noise") -> dict:
+         flops: bool = True, content: str = "noise", baseline: str | None = None) -> dict:
     import torch
     from torch.utils.flop_counter import FlopCounterMode
 
@@ -106,6 +134,8 @@ def _one(size: str, k: int, device: str, precision: str, threads: int, frames: i
     steady = times[k - 1: frames - (k - 1)]
     rss_kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss  # the stream's peak
     tiled = rec._tile(h, w)
+    # after the stream's peak RSS is read, before the FLOP count (which also affects RSS)
+    base = _baseline(baseline, k, h, w, device, len(steady), rec._autocast) if baseline else {}
 
     # FLOPs of one steady-state frame: k-1 new pairs of flows (distances 1..k-1) + reconstruct
     net = rec.net
@@ -136,6 +166,7 @@ def _one(size: str, k: int, device: str, precision: str, threads: int, frames: i
         "flow_res": net.flow_scale * scale[0], "head_res": net.refine.scale * scale[1],
         "tile": tiled, "content": content, "peak_rss_gb_by_frame": peaks,
     }
+    out.update(base)
     if device.startswith("cuda"):
         out["peak_gpu_gb"] = torch.cuda.max_memory_allocated() / 1024**3
     return out
@@ -170,13 +201,16 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--content", default="noise", choices=["noise", "scene"],
                    help="frames of uniform noise (default) or a synthetic scene moving slowly "
                         "(realistic flows, which set the tiles' motion margins)")
+    p.add_argument("--baseline", default=None, choices=["hdrflow"],
+                   help="also time this network on the same frames (default: none)")
     p.add_argument("--one", nargs=2, metavar=("SIZE", "K"), help=argparse.SUPPRESS)
     args = p.parse_args(argv)
 
     if args.one:
         scale = tuple(int(v) for v in args.scale.split(",")) if args.scale else None
         res = _one(args.one[0], int(args.one[1]), args.device, args.precision, args.threads,
-                   args.frames, args.model, scale, args.tile, not args.no_flops, args.content)
+                   args.frames, args.model, scale, args.tile, not args.no_flops, args.content,
+                   args.baseline)
         print("RESULT " + json.dumps(res))
         return 0
 
@@ -199,6 +233,8 @@ def main(argv: list[str] | None = None) -> int:
             if args.no_flops:
                 cmd += ["--no-flops"]
             cmd += ["--content", args.content]
+            if args.baseline:
+                cmd += ["--baseline", args.baseline]
             env = dict(os.environ, OMP_NUM_THREADS=str(args.threads))
             proc = subprocess.run(cmd, capture_output=True, text=True, env=env)
             line = [ln for ln in proc.stdout.splitlines() if ln.startswith("RESULT ")]
@@ -212,7 +248,9 @@ def main(argv: list[str] | None = None) -> int:
                   f"{res['peak_rss_gb']:.2f} GB peak, {res['gflop_per_frame']:.1f} GFLOP, "
                   f"{res['achieved_gflops']:.1f} GFLOP/s of {res['matmul_peak_gflops']:.0f}; "
                   "peak RSS after each frame (GB): "
-                  + " ".join(f"{v:.2f}" for v in res["peak_rss_gb_by_frame"]))
+                  + " ".join(f"{v:.2f}" for v in res["peak_rss_gb_by_frame"])
+                  + (f"; {args.baseline} {res['baseline_median_s']:.3f} s/frame"
+                     if args.baseline else ""))
     if args.device == "cpu":
         where = f"{args.device}, {args.threads} threads, {_cpu_name()}"
     else:
@@ -225,8 +263,10 @@ def main(argv: list[str] | None = None) -> int:
         "| size | exposures | s/frame (median) | mean over cycles | fps | min | peak RSS (GB) | "
         "peak GPU (GB) | "
         "GFLOP/frame | achieved GFLOP/s | matmul peak GFLOP/s | flow, heads run at | tiles | "
-        "weights |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "weights |" + (f" {args.baseline} s/frame (median) | hdrnet (mean over cycles) / "
+                       f"{args.baseline} |"
+                       if args.baseline else ""),
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|" + "---|---|" * bool(args.baseline),
     ]
     for r in results:
         lines.append(
@@ -237,7 +277,9 @@ def main(argv: list[str] | None = None) -> int:
             + (f"{r['peak_gpu_gb']:.2f}" if "peak_gpu_gb" in r else "–") + " | "
             f"{r['gflop_per_frame']:.1f} | {r['achieved_gflops']:.1f} | "
             f"{r['matmul_peak_gflops']:.0f} | 1/{r['flow_res']}, 1/{r['head_res']} | "
-            f"{r['tile'] or 'none'} | {r['weights']} |")
+            f"{r['tile'] or 'none'} | {r['weights']} |"
+            + (f" {r['baseline_median_s']:.3f} | {r['mean_cycle_s'] / r['baseline_median_s']:.2f} |"
+               if args.baseline else ""))
     out = Path(args.output)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text("\n".join(lines) + "\n")
