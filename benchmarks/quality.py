@@ -12,7 +12,7 @@ the training size run the flow CNN and heads at reduced resolution (``auto_scale
 ``hdrnet reconstruct`` does. Besides the means over all windows, each row reports PSNR-T per
 reference exposure (low / high, or low / mid / high: the flicker between frames) and PSNR-L
 over the ground truth's brightest 4 % of pixels (the highlights; printed per reference exposure
-too, and in the JSON).
+too, and in the JSON, as PSNR-L is).
 
 Scores PSNR-T, PSNR-L and SSIM-T (shared/DESIGN.md; means over frames) of:
 - hdrnet (shipped model) and its ablations: without occlusion fixing, without refinement
@@ -242,6 +242,7 @@ def evaluate(args: argparse.Namespace) -> list[dict]:
                 met = hdr_metrics(hdr[None], sample["hdr"][None], ev_min)
                 met["psnr_l_bright"] = psnr_l_brightest(hdr[None], sample["hdr"][None], ev_min)
                 met[f"psnr_t_ref{ref_type}"] = met["psnr_t"]
+                met[f"psnr_l_ref{ref_type}"] = met["psnr_l"]
                 met[f"psnr_l_bright_ref{ref_type}"] = met["psnr_l_bright"]
                 for name, v in met.items():
                     scores[m].setdefault(name, []).append(float(v))
