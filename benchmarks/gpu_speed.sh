@@ -3,7 +3,8 @@
 #   bash benchmarks/gpu_speed.sh [OUT_DIR]
 # Streams 2- and 3-exposure clips at 720p, 1080p and 4K through Reconstructor on cuda in fp32,
 # fp16 and bf16 autocast (benchmarks/speed.py, one fresh process per case) and writes one
-# Markdown table per precision plus its JSON, with the card's name in each table's first line.
+# Markdown table per precision plus its JSON, with the card's name in each table's first line;
+# each case also times the HDRFlow architecture on the same card (--baseline hdrflow).
 # Needs a CUDA build of torch in the running Python; installs hdrnet itself (no dependencies)
 # if it is not importable.
 set -euo pipefail
@@ -17,6 +18,6 @@ nvidia-smi --query-gpu=name,memory.total,clocks.max.sm --format=csv | tee "$OUT/
 for precision in fp32 fp16 bf16; do
   # 16 frames per clip: 12+ steady-state frames after the warm-up ones
   "$PY" benchmarks/speed.py --device cuda --precision "$precision" --sizes 720p,1080p,4k \
-    --exposures 2,3 --frames 16 --no-flops --output "$OUT/speed_$precision.md"
+    --exposures 2,3 --frames 16 --no-flops --baseline hdrflow --output "$OUT/speed_$precision.md"
 done
 cat "$OUT"/speed_*.md
