@@ -45,13 +45,15 @@ def test_hdrnet_predict_writes_every_frame(tmp_path, tiny_weights):
 @pytest.mark.slow
 def test_speed_benchmark_quick(tmp_path):
     res = _run([sys.executable, str(ROOT / "benchmarks" / "speed.py"), "--quick", "--output",
-                str(tmp_path / "speed.md")], tmp_path)
+                str(tmp_path / "speed.md"), "--baseline", "hdrflow"], tmp_path)
     assert res.returncode == 0, res.stderr[-3000:]
     table = (tmp_path / "speed.md").read_text()
     assert "| quick (128x96) | 2 |" in table and "| quick (128x96) | 3 |" in table
+    assert "hdrnet (mean over cycles) / hdrflow |" in table
     rows = json.loads((tmp_path / "speed.json").read_text())
     assert all(r["median_s"] > 0 and r["mean_cycle_s"] > 0 and r["gflop_per_frame"] > 0
-               for r in rows)
+               and r["baseline_median_s"] > 0 for r in rows)
+    assert [round(r["baseline_params_m"], 2) for r in rows] == [3.27, 5.33]
 
 
 @pytest.mark.slow
