@@ -6,8 +6,9 @@
 Streams a noise clip through :class:`hdrnet.inference.Reconstructor` (as benchmarks/speed.py
 does) with timers wrapped around the graph's stages, and prints, per reference exposure, the
 mean seconds per frame of the whole frame and of each stage. Stages nest (``pair_flows``
-contains ``_flow_pyramid``, ``select_flows`` and ``refine_flows``; ``reconstruct`` contains the
-rest), so the rows do not add up to the frame. The first frame (warm-up) is left out.
+contains ``_flow_pyramid``, ``select_flows``, ``refine_flows`` and ``refine_on_finer_grid``;
+``reconstruct`` contains the rest), so the rows do not add up to the frame. The first frame
+(warm-up) is left out.
 """
 
 from __future__ import annotations
@@ -53,6 +54,7 @@ def main() -> None:
         setattr(owner, name, wrapper)
 
     for name in ("warp_with_mask", "fill_occlusions", "select_flows", "refine_flows",
+                 "refine_on_finer_grid",
                  "unseen_fields", "fill_unseen", "fill_global_motion", "with_global_candidate"):
         timed(network, name)
     import hdrnet.models.global_motion as global_motion

@@ -145,7 +145,7 @@ class _Frame:
     ldr: Tensor  # [1, 3, H, W]
     lin: Tensor
     ev: Tensor  # [1]
-    #: (gain, flow scale) -> the frame as the flow CNN sees it (HDRNet.flow_image)
+    #: (gain, flow scale, finer) -> the frame as the flow CNN sees it (HDRNet.flow_image)
     flow_images: dict = field(default_factory=dict)
 
 
@@ -302,7 +302,9 @@ class Reconstructor:
             a, b = frames[key[0]], frames[key[1]]
             f_ab, f_ba, _ = self.net.pair_flows(a.lin, a.ev, a.ldr, b.lin, b.ev, b.ldr,
                                                 flow_scale=flow_scale, on_grid=True,
-                                                images=self._flow_images(a, b, flow_scale))
+                                                images=self._flow_images(
+                                                    a, b, flow_scale,
+                                                    self.net.refines_finer(flow_scale)))
             cache[key] = (f_ab.float(), f_ba.float())
         f_ab, f_ba = cache[key]
         return (f_ab, f_ba) if key[0] == i else (f_ba, f_ab)
@@ -322,16 +324,17 @@ class Reconstructor:
         f_ab, f_ba = cache[key]
         return (f_ab, f_ba) if key[0] == a else (f_ba, f_ab)
 
-    def _flow_images(self, a: _Frame, b: _Frame, flow_scale: int) -> tuple[Tensor, Tensor]:
-        """The pair's :meth:`HDRNet.flow_image`, each made once per frame, gain and scale (a
-        2-exposure frame meets two gains in three pairs)."""
+    def _flow_images(self, a: _Frame, b: _Frame, flow_scale: int, finer: bool = False
+                     ) -> tuple[Tensor, Tensor]:
+        """The pair's :meth:`HDRNet.flow_image`, each made once per frame, gain, scale and grid
+        (a 2-exposure frame meets two gains in three pairs)."""
         gains = match_gains(a.ev, b.ev)
         out = []
         for frame, gain in zip((a, b), gains):
-            key = (float(gain), flow_scale)
+            key = (float(gain), flow_scale, finer)
             if key not in frame.flow_images:
                 frame.flow_images[key] = self.net.flow_image(frame.lin, frame.ldr, gain,
-                                                             flow_scale)
+                                                             flow_scale, finer)
             out.append(frame.flow_images[key])
         return out[0], out[1]
 

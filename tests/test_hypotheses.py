@@ -380,3 +380,53 @@ def test_the_variational_smoothness_pulls_little_across_an_image_edge() -> None:
     assert float(right[0, 0, 3, 3]) < 1e-3 and float(left[0, 0, 3, 4]) < 1e-3  # across the edge
     assert abs(float(up[0, 0, 3, 3]) - 1 / 3) < 1e-3  # along it: the other three share
     torch.testing.assert_close(up[0, 0, 3, 1], torch.tensor(0.25))  # flat: the plain mean
+
+
+def test_the_finer_grid_mends_a_sub_pixel_error_the_coarse_grid_left() -> None:
+    """A coarse grid's flow, upsampled onto the grid twice as fine, is 0.6 px off there: the
+    finer grid's round and variational step bring it within a quarter pixel, and gradients
+    pass to the flow it started from unchanged."""
+    from hdrnet.models.hypotheses import refine_on_finer_grid
+
+    imgs = _shifted_pair(2.3, size=64)
+    true = torch.cat([_uniform(2.3, 1, 64), _uniform(-2.3, 1, 64)])
+    start = (true + torch.cat([_uniform(0.6, 1, 64), _uniform(-0.6, 1, 64)])).requires_grad_()
+    got = refine_on_finer_grid(imgs, start)
+    inner = (..., slice(12, -12), slice(12, -12))
+    before = (start.detach() - true)[inner].norm(dim=1).mean()
+    after = (got.detach() - true)[inner].norm(dim=1).mean()
+    assert float(before) > 0.55 and float(after) < 0.25, (float(before), float(after))
+    got.sum().backward()
+    assert torch.equal(start.grad, torch.ones_like(start))
+
+
+def test_only_large_frames_end_the_search_on_the_finer_grid() -> None:
+    """The finer grid runs where the flow grid is FINER_GRID_MIN_SCALE or more times coarser
+    than the frame, with the search on and not switched off; its images are the grid's at
+    twice the resolution (their 2x2 means are the grid's), and a pair's flows come back on it
+    (on_grid) as the stream caches them, equal to the flows made from those images."""
+    from hdrnet.models.hypotheses import FINER_GRID_MIN_SCALE
+    from hdrnet.models.layers import downsample
+
+    net = tiny_net()
+    s = FINER_GRID_MIN_SCALE
+    assert [net.refines_finer(f) for f in (1, 2, s, 2 * s)] == [False, False, True, True]
+    assert not net.refines_finer(s, Ablation(finer_grid=False))
+    assert not net.refines_finer(s, Ablation(local_search=False))
+    g = torch.Generator().manual_seed(4)
+    lin = torch.rand(2, 1, 3, 100, 140, generator=g)
+    ev = torch.tensor([[1.0], [-2.0]])
+    gains = match_gains(ev[0], ev[1])
+    coarse = net.flow_image(lin[0], lin[0], gains[0], s)
+    fine = net.flow_image(lin[0], lin[0], gains[0], s, finer=True)
+    assert fine.shape[-2:] == (2 * coarse.shape[-2], 2 * coarse.shape[-1])
+    torch.testing.assert_close(downsample(fine, 2), coarse)
+    with torch.no_grad():
+        args = (lin[0], ev[0], lin[0], lin[1], ev[1], lin[1])
+        images = tuple(net.flow_image(lin[i], lin[i], gains[i], s, finer=True) for i in (0, 1))
+        on_grid, _, _ = net.pair_flows(*args, flow_scale=s, on_grid=True, images=images)
+        full, _, _ = net.pair_flows(*args, flow_scale=s)
+        off, _, _ = net.pair_flows(*args, flow_scale=s, ablation=Ablation(finer_grid=False))
+    assert on_grid.shape[-2:] == fine.shape[-2:]
+    torch.testing.assert_close(net.flow_to_frame(on_grid, (100, 140), s), full)
+    assert not torch.equal(full, off)

@@ -45,7 +45,7 @@ from torch import Tensor
 from hdrnet.models.warp import backward_warp, resize_flow
 
 __all__ = ["match_error", "box_difference", "select_flows", "refine_flows", "densify",
-           "propagate", "variational_refine"]
+           "propagate", "variational_refine", "refine_on_finer_grid"]
 
 #: half side of the box over which the matching error is averaged, in flow-input pixels
 SELECT_RADIUS = 4
@@ -127,6 +127,15 @@ VARIATIONAL_ITERATIONS = 5
 #: mean: 32.05 / 31.16 dB PSNR-T slow / fast (above); 0.02: 32.08 / 31.21; 0.05: 32.13 / 31.24;
 #: 0.1: 32.12 / 31.23
 VARIATIONAL_EDGE = 0.05
+#: a flow grid this many times coarser than the frame, or more (1080p and up), ends its search
+#: on the grid twice as fine (:func:`refine_on_finer_grid`); not the unseen fill's neighbour
+#: flow. 1080p photo windows (6), PSNR-T / PSNR-L, without -> with it (2 x 5 iterations): 2
+#: exposures slow 31.59 / 36.56 -> 31.78 / 36.66, fast 31.24 / 35.11 -> 31.45 / 35.16; 3 slow
+#: 35.34 / 35.70 -> 36.03 / 36.35 (1 x 3: 36.00 / 36.40; the round alone 35.68 / 36.09), fast
+#: 32.39 / 32.77 -> 32.79 / 32.97. All the search on the finer grid: 36.55 / 37.16, 3.7x the time
+FINER_GRID_MIN_SCALE = 4
+FINER_GRID_WARPS = 1
+FINER_GRID_ITERATIONS = 3
 
 
 def match_error(src: Tensor, dst: Tensor, flow: Tensor, radius: int = SELECT_RADIUS) -> Tensor:
@@ -369,10 +378,36 @@ def refine_flows(imgs: Tensor, flow: Tensor, search: int = SEARCH_RADIUS,
         if variational:
             b = src.shape[0] // 2
             other = torch.cat([src[b:], src[:b]], 0)
-            smooth = variational_refine(src, other, found)
-            better = _search_error(src, other, smooth, radius) < _search_error(src, other, found,
-                                                                                radius)
-            found = torch.where(better, smooth, found)
+            found = _where_better(src, other, variational_refine(src, other, found), found, radius)
+    return flow + (found - start)
+
+
+def _where_better(src: Tensor, other: Tensor, new: Tensor, old: Tensor, radius: int) -> Tensor:
+    """``new`` where its :func:`_search_error` is lower than ``old``'s (ties keep ``old``)."""
+    better = _search_error(src, other, new, radius) < _search_error(src, other, old, radius)
+    return torch.where(better, new, old)
+
+
+def refine_on_finer_grid(imgs: Tensor, flow: Tensor, radius: int = SELECT_RADIUS) -> Tensor:
+    """The search's end on the grid twice as fine as the one it ran on: a ±FINE_SEARCH_RADIUS
+    px round (:func:`_search_round`), then :func:`variational_refine` (FINER_GRID_WARPS x
+    FINER_GRID_ITERATIONS) kept where it matches better: the sub-pixel precision the coarse
+    grid lacks at 1080p against DIS, which refines on 1/2 of the frame. Gradients pass through
+    to ``flow`` unchanged, as in :func:`refine_flows`.
+
+    Args:
+        imgs: (2B, 3, h, w) the pair's flow inputs on the finer grid (a rows, then b rows).
+        flow: (2B, 2, h, w) on the same grid (a->b rows, then b->a).
+    """
+    start = flow.detach()
+    with torch.no_grad():
+        src = imgs.detach()
+        b = src.shape[0] // 2
+        other = torch.cat([src[b:], src[:b]], 0)
+        found, _ = _search_round(src, other, start, FINE_SEARCH_RADIUS, radius)
+        smooth = variational_refine(src, other, found, warps=FINER_GRID_WARPS,
+                                    iterations=FINER_GRID_ITERATIONS)
+        found = _where_better(src, other, smooth, found, radius)
     return flow + (found - start)
 
 

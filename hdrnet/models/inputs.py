@@ -198,6 +198,10 @@ class Ablation:
             (:func:`hdrnet.models.hypotheses.propagate`).
         variational: the local search ends with a variational refinement on its finest grid
             (:func:`hdrnet.models.hypotheses.variational_refine`).
+        finer_grid: on large frames (a flow grid at least
+            :data:`~hdrnet.models.hypotheses.FINER_GRID_MIN_SCALE` times coarser than the frame)
+            the search ends on the grid twice as fine
+            (:func:`hdrnet.models.hypotheses.refine_on_finer_grid`).
         global_motion: homographies fitted to the flows as hypotheses: a pair flow's own fit
             as a candidate after the local search, and each reference flow's fit where a bright
             reference is clipped (:mod:`hdrnet.models.global_motion`).
@@ -213,4 +217,5 @@ class Ablation:
     coarse_search: bool = True
     propagation: bool = True
     variational: bool = True
+    finer_grid: bool = True
     global_motion: bool = True

@@ -21,7 +21,7 @@ from hdrnet.models.candidates import merge_candidates
 from hdrnet.models.flow_net import MultiExposureFlowNet
 from hdrnet.models.global_motion import fill_global_motion, window_motions, with_global_candidate
 from hdrnet.models.heads import MergeHead, RefineHead
-from hdrnet.models.hypotheses import refine_flows, select_flows
+from hdrnet.models.hypotheses import FINER_GRID_MIN_SCALE, refine_flows, refine_on_finer_grid, select_flows
 from hdrnet.models.inputs import (
     MIN_SIZE,
     Ablation,
@@ -154,18 +154,26 @@ class HDRNet(nn.Module):
         return frames_per_sample(self.num_exposures)
 
     # ------------------------------------------------------------------ flow
-    def flow_image(self, lin: Tensor, ldr: Tensor, gain: Tensor, flow_scale: int) -> Tensor:
+    def flow_image(self, lin: Tensor, ldr: Tensor, gain: Tensor, flow_scale: int,
+                   finer: bool = False) -> Tensor:
         """One frame of a pair as the flow CNN sees it, on its input grid: exposure-matched
         (the darker frame gained by ``gain`` (:func:`match_gains`) up to the brighter one's EV
         and clipped, in canonical codes; CNN-only: the raw codes) at full resolution, padded to
-        the CNN's stride and box-averaged by ``flow_scale``. (B, 3, H, W) -> (B, 3, h, w).
+        the CNN's stride and box-averaged by ``flow_scale`` (``finer``: by half of it, padded
+        alike: its 2x2 means are the grid's). (B, 3, H, W) -> (B, 3, h, w) (or 2h, 2w).
 
         Exposure matching comes before the averaging: matching the averaged frames instead
         cost 0.5 dB PSNR-T on 720p photo scenes. A frame meets the same gain in several pairs
         (a streaming reconstructor computes it once: ``pair_flows(..., images=...)``)."""
         img = (CANONICAL.forward((lin * gain.view(-1, 1, 1, 1)).clamp(0.0, 1.0))
                if self.exposure_matched else ldr)  # CNN-only: the raw codes
-        return downsample(pad_to_multiple(img, self.flow_net.stride * flow_scale)[0], flow_scale)
+        return downsample(pad_to_multiple(img, self.flow_net.stride * flow_scale)[0],
+                          flow_scale // 2 if finer else flow_scale)
+
+    def refines_finer(self, flow_scale: int, ablation: Ablation = FULL) -> bool:
+        """Whether a pair's search ends on the grid twice as fine (``flow_image(finer=True)``)."""
+        return (self.local_search and ablation.local_search and ablation.finer_grid
+                and flow_scale >= FINER_GRID_MIN_SCALE)
 
     def pair_flows(self, lin_a: Tensor, ev_a: Tensor, ldr_a: Tensor, lin_b: Tensor, ev_b: Tensor,
                    ldr_b: Tensor, *, flow_scale: int | None = None, levels: bool = False,
@@ -183,8 +191,8 @@ class HDRNet(nn.Module):
                 multi-scale flow loss; the levels of the finer hypothesis).
             ablation: ``coarse_hypothesis=False`` runs the CNN at one resolution only,
                 ``local_search=False`` keeps its flow as it is.
-            images: the pair's :meth:`flow_image` at this ``flow_scale``, if already made
-                (then ``lin_*`` and ``ldr_*`` give only the frame size).
+            images: the pair's :meth:`flow_image` at this ``flow_scale`` (``finer`` if
+                :meth:`refines_finer`), if already made (then ``lin_*``, ``ldr_*`` give the size).
             on_grid: the flows on the grid they were made on, for :meth:`flow_to_frame`
                 later (a stream caches them there: 1/flow_scale² of the memory).
             rounds: the local search's rounds before any densification (default its own).
@@ -196,11 +204,13 @@ class HDRNet(nn.Module):
         flow_scale = self.flow_scale if flow_scale is None else int(flow_scale)
         size = lin_a.shape[-2:]
         stride = self.flow_net.stride
+        finer = self.refines_finer(flow_scale, ablation)
         if images is None:
             gain_a, gain_b = match_gains(ev_a, ev_b)
-            images = (self.flow_image(lin_a, ldr_a, gain_a, flow_scale),
-                      self.flow_image(lin_b, ldr_b, gain_b, flow_scale))
-        small = torch.cat(images, 0)  # [2B, 3, h, w], the flow CNN's input grid
+            images = (self.flow_image(lin_a, ldr_a, gain_a, flow_scale, finer),
+                      self.flow_image(lin_b, ldr_b, gain_b, flow_scale, finer))
+        small = torch.cat(images, 0)  # [2B, 3, h, w], the flow CNN's input grid (or the finer)
+        fine, small = (small, downsample(small, 2)) if finer else (None, small)
         padded = (small.shape[-2] * flow_scale, small.shape[-1] * flow_scale)
         is_dark = torch.cat([ev_a <= ev_b, ev_b < ev_a])
         pyramid = self._flow_pyramid(small, is_dark)
@@ -223,6 +233,8 @@ class HDRNet(nn.Module):
             chosen = refine_flows(small, resize_flow(chosen, small.shape[-2:]), **off)
             if self.fits_motion(ablation):
                 chosen = with_global_candidate(small, chosen)
+            if finer:
+                chosen = refine_on_finer_grid(fine, resize_flow(chosen, fine.shape[-2:]))
         flow = chosen if on_grid else self.flow_to_frame(chosen, size, flow_scale)
         full = [crop_to(resize_flow(p, padded), size) for p in pyramid] if levels else []
         b = lin_a.shape[0]
@@ -287,10 +299,9 @@ class HDRNet(nn.Module):
         levels: dict[str, list[Tensor]] = {}
         if flows is None:
             if frames.ldr is None:
-                raise ValueError("frames.ldr is None: the flow CNN needs the codes (pass them, "
-                                 "or pass flows)")
+                raise ValueError("frames.ldr is None: the flow CNN needs the codes (pass them or flows)")
             frames = frames.stacked()
-            self.check_inputs(frames)
+            check_window(frames, self.frames_per_sample, self.num_exposures)  # one-line errors
             flows, levels = self.window_flows(frames, scales, ablation, flow_levels)
         elif flow_levels:
             raise ValueError("flow_levels needs the flows computed here (flows=None)")
@@ -365,21 +376,16 @@ class HDRNet(nn.Module):
         """The unseen fill's flows a->b, b->a between a missing exposure's two same-exposure neighbours:
         the CNN with its coarse hypothesis, NEIGHBOUR_SEARCH_ROUNDS search rounds, no densification."""
         once = Ablation(coarse_hypothesis=ablation.coarse_hypothesis, densify=False,
-                        variational=ablation.variational)
-        f_ab, f_ba, _ = self.pair_flows(lin_a, ev_a, ldr_a, lin_b, ev_b, ldr_b,
-                                        flow_scale=flow_scale, ablation=once, images=images,
-                                        on_grid=on_grid, rounds=NEIGHBOUR_SEARCH_ROUNDS)
-        return f_ab, f_ba
+                        variational=ablation.variational, finer_grid=False)
+        return self.pair_flows(lin_a, ev_a, ldr_a, lin_b, ev_b, ldr_b, flow_scale=flow_scale,
+                               ablation=once, images=images, on_grid=on_grid,
+                               rounds=NEIGHBOUR_SEARCH_ROUNDS)[:2]
 
     def group_frames(self, n: int) -> tuple[list[int], list[int]]:
         """Window positions of the neighbours a, b of each missing exposure d = 1..K-1."""
         c = n // 2
         offsets = group_offsets(self.num_exposures)
         return [c + oa for oa, _ in offsets], [c + ob for _, ob in offsets]
-
-    def check_inputs(self, frames: Frames) -> None:
-        """One-line ValueErrors for a stacked window that does not fit this network."""
-        check_window(frames, self.frames_per_sample, self.num_exposures)
 
     def reconstruct(self, frames: Frames, flows: Flows, *, scales: Scales = NATIVE,
                     ablation: Ablation = FULL, intermediates: bool = True) -> dict[str, Tensor]:
