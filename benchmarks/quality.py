@@ -106,6 +106,7 @@ ABLATIONS = {"no_unseen_fill": Ablation(unseen_fill=False),
              "no_coarse_search": Ablation(coarse_search=False),
              "no_propagation": Ablation(propagation=False),
              "no_variational": Ablation(variational=False),
+             "no_finer_grid": Ablation(finer_grid=False),
              "no_global_motion": Ablation(global_motion=False),
              "no_occlusion_fixing": Ablation(occlusion_fixing=False),
              "no_refinement": Ablation(refinement=False),
@@ -214,6 +215,7 @@ def evaluate(args: argparse.Namespace) -> list[dict]:
         if net.global_motion:
             methods.insert(1, "no_global_motion")
         if net.local_search:
+            methods.insert(1, "no_finer_grid")
             methods.insert(1, "no_variational")
             methods.insert(1, "no_propagation")
             methods.insert(1, "no_densify")
@@ -286,6 +288,7 @@ LABELS = {
     "no_densify": "hdrnet, local search without densification",
     "no_propagation": "hdrnet, local search without propagation",
     "no_variational": "hdrnet, local search without its variational refinement",
+    "no_finer_grid": "hdrnet, large frames' search without its end on the finer grid",
     "no_global_motion": "hdrnet without the global motion hypothesis",
     "no_coarse_search": "hdrnet, local search on the flow grid only (no coarse level)",
     "cnn_only": "hdrnet, CNN-only flow input (no exposure matching)",
