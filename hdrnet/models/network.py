@@ -193,8 +193,8 @@ class HDRNet(nn.Module):
                 ``local_search=False`` keeps its flow as it is.
             images: the pair's :meth:`flow_image` at this ``flow_scale`` (``finer`` if
                 :meth:`refines_finer`), if already made (then ``lin_*``, ``ldr_*`` give the size).
-            on_grid: the flows on the grid they were made on, for :meth:`flow_to_frame`
-                later (a stream caches them there: 1/flow_scale² of the memory).
+            on_grid: the flows on the grid they end on (the finer one if it ran), for
+                :meth:`flow_to_frame` later (a stream caches them there, not at full size).
             rounds: the local search's rounds before any densification (default its own).
 
         Returns:
