@@ -214,8 +214,9 @@ def evaluate(args: argparse.Namespace) -> list[dict]:
             methods.insert(1, "no_coarse_hypothesis")
         if net.global_motion:
             methods.insert(1, "no_global_motion")
-        if net.local_search:
+        if net.refines_finer(net.flow_scale * auto_scale(net, *hw).flow):  # else = hdrnet
             methods.insert(1, "no_finer_grid")
+        if net.local_search:
             methods.insert(1, "no_variational")
             methods.insert(1, "no_propagation")
             methods.insert(1, "no_densify")
