@@ -396,3 +396,29 @@ def test_export_without_switches_a_weightless_part_off_and_keeps_the_weights(tmp
         export([str(src), str(tmp_path / "x.pt"), "--without", "refinement"])
     assert exc.value.code == 2 and "refinement is not one of" in capsys.readouterr().err
     assert not (tmp_path / "x.pt").exists()
+
+
+def test_export_with_switches_a_weightless_part_on(tmp_path, capsys):
+    """``--with local_search``: weights trained without the search, written with it on; a part
+    named by both options is refused and nothing is written."""
+    from conftest import TINY
+
+    from hdrnet.cli.export import main as export
+    from hdrnet.inference import load_model, save_weights
+    from hdrnet.models import HDRNet
+
+    src = save_weights(HDRNet(**{**TINY, "local_search": False, "unseen_fill": False}),
+                       tmp_path / "w.pt", {})
+    out = tmp_path / "on.pt"
+    assert export([str(src), str(out), "--with", "local_search", "--without",
+                   "occlusion_fixing"]) == 0
+    net, before = load_model(out), load_model(src)
+    assert net.local_search and not net.occlusion_fixing and not net.unseen_fill
+    assert {**net.config, "local_search": False, "occlusion_fixing": True} == before.config
+    assert all(torch.equal(v, before.state_dict()[k]) for k, v in net.state_dict().items())
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as exc:
+        export([str(src), str(tmp_path / "x.pt"), "--with", "local_search", "--without",
+                "local_search"])
+    assert exc.value.code == 2 and "named by both" in capsys.readouterr().err
+    assert not (tmp_path / "x.pt").exists()

@@ -3,7 +3,8 @@
 
 ``--without PARTS`` switches parts of the graph that have no weights off in the written file's
 configuration (the weights are unchanged), e.g. ``hdrnet export hdrnet/weights/hdrnet_3exp.pt
-out.pt --without unseen_fill``. CKPT may be a plain weights file; then its metadata (source,
+out.pt --without unseen_fill``; ``--with PARTS`` switches them on (e.g. the local search for
+weights trained without it). CKPT may be a plain weights file; then its metadata (source,
 step) carries over."""
 
 from __future__ import annotations
@@ -28,11 +29,19 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--without", default="", metavar="PARTS",
                    help="comma-separated parts with no weights to switch off in the written "
                    "file's configuration: " + ", ".join(WEIGHTLESS_PARTS))
+    p.add_argument("--with", dest="with_", default="", metavar="PARTS",
+                   help="comma-separated parts with no weights to switch on, as --without")
     args = p.parse_args(argv)
-    parts = [part.strip() for part in args.without.split(",") if part.strip()]
-    unknown = [part for part in parts if part not in WEIGHTLESS_PARTS]
-    if unknown:
-        p.error(f"--without: {', '.join(unknown)} is not one of {', '.join(WEIGHTLESS_PARTS)}")
+    switches: dict[str, bool] = {}
+    for option, listed, on in (("--without", args.without, False), ("--with", args.with_, True)):
+        parts = [part.strip() for part in listed.split(",") if part.strip()]
+        unknown = [part for part in parts if part not in WEIGHTLESS_PARTS]
+        if unknown:
+            p.error(f"{option}: {', '.join(unknown)} is not one of {', '.join(WEIGHTLESS_PARTS)}")
+        both = [part for part in parts if part in switches]
+        if both:
+            p.error(f"{', '.join(both)}: named by both --without and --with")
+        switches.update(dict.fromkeys(parts, on))
     from pathlib import Path
 
     from hdrnet import __version__
@@ -50,8 +59,8 @@ def main(argv: list[str] | None = None) -> int:
         old = ckpt.get("meta") if isinstance(ckpt, dict) else None
         if isinstance(old, dict):  # a plain weights file: where its weights came from
             meta.update({k: old[k] for k in ("source", "global_step", "epoch") if k in old})
-        if parts:
-            net = _without(net, parts)
+        if switches:
+            net = _switched(net, switches)
         path = save_weights(net, args.output, meta)  # atomic
     except (CheckpointError, InputError) as exc:
         print(f"hdrnet export: error: {one_line(exc)}", file=sys.stderr)
@@ -66,13 +75,14 @@ WEIGHTLESS_PARTS = ("unseen_fill", "coarse_hypothesis", "local_search", "occlusi
                     "global_motion")
 
 
-def _without(net: HDRNet, parts: list[str]) -> HDRNet:
-    """The same weights in a network whose configuration has ``parts`` off."""
+def _switched(net: HDRNet, switches: dict[str, bool]) -> HDRNet:
+    """The same weights in a network whose configuration has the weightless parts named by
+    ``switches`` on (True) or off (False)."""
     from hdrnet.models import HDRNet
 
-    off = HDRNet(**{**net.config, **{part: False for part in parts}})
-    off.load_state_dict(net.state_dict())
-    return off.eval()
+    switched = HDRNet(**{**net.config, **switches})
+    switched.load_state_dict(net.state_dict())
+    return switched.eval()
 
 
 def _count(ckpt: object, key: str) -> int:
