@@ -118,3 +118,25 @@ def test_shipped_weights_specs():
     assert weights_source("runs/x.ckpt", 2) == ("runs/x.ckpt", 2)
     with pytest.raises(ValueError, match="shipped:2 and shipped:3"):
         weights_source("shipped:4", 2)
+
+
+def test_the_flow_input_ablation_pair_differs_only_in_the_cnn_input(base, capsys):
+    """ablation_matched_2exp / ablation_cnn_only_2exp: the same training (from scratch, the
+    image-matching weightless parts off) except ``exposure_matched`` and the run's names."""
+    matched = _resolved("ablation_matched_2exp.yaml", capsys)
+    cnn_only = _resolved("ablation_cnn_only_2exp.yaml", capsys)
+    nets = [cfg["model"]["net"]["init_args"] for cfg in (matched, cnn_only)]
+    assert (nets[0]["exposure_matched"], nets[1]["exposure_matched"]) == (True, False)
+    for net in nets:
+        for part in ("coarse_hypothesis", "local_search", "global_motion", "unseen_fill"):
+            assert net[part] is False, part
+    assert matched["model"].get("weights") is None  # from scratch
+    for cfg, name in ((matched, "ablation_matched_2exp"), (cnn_only, "ablation_cnn_only_2exp")):
+        assert cfg["trainer"]["logger"]["init_args"]["name"] == name
+        assert cfg["trainer"]["callbacks"][0]["init_args"]["dirpath"] == f"checkpoints/{name}"
+        cfg["trainer"]["logger"]["init_args"]["name"] = "run"
+        cfg["trainer"]["callbacks"][0]["init_args"]["dirpath"] = "run"
+        cfg["model"]["net"]["init_args"]["exposure_matched"] = None
+    assert matched == cnn_only
+    assert matched["data"] == {**matched["data"], **{k: v for k, v in base["data"].items()
+                                                      if k != "val_samples"}}
