@@ -5,11 +5,14 @@
 # compares the two inputs at equal budget. The weightless parts that match images (the coarse
 # hypothesis, the local search, the global motion, the unseen fill) are off in both: with raw
 # codes they would compare frames of different exposure, so they would measure themselves, not
-# the CNN's input.
+# the CNN's input. The flow CNN learns slowest: in a pair of runs stopped at step 160 (2026-12-15)
+# neither's flow loss had started to fall (train/flow 5.4-6.0 px in both), and the stage-1 run of
+# train_2exp.yaml was still at 5.46 px validation EPE at step 500 (3.46 at 1000), so a pair needs
+# its full 2000 steps (about 70 min each on 2 CPU cores, 2.0 s per step with these parts off).
 #   hdrnet fit -c configs/ablation_matched_2exp.yaml
 # Everything is train_2exp.yaml's except the dotted keys below.
 config: train_2exp.yaml
-trainer.max_steps: 600
+trainer.max_steps: 2000
 trainer.val_check_interval: 100
 trainer.log_every_n_steps: 10
 trainer.logger.init_args.name: ablation_matched_2exp
@@ -33,6 +36,6 @@ model.net.init_args.unseen_fill: false
 model.scheduler:
   class_path: torch.optim.lr_scheduler.CosineAnnealingLR
   init_args:
-    T_max: 600
+    T_max: 2000
     eta_min: 0.00001
 data.val_samples: 32
