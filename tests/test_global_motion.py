@@ -256,6 +256,28 @@ def test_tiles_see_the_whole_frames_motion(one_thread) -> None:
     assert rel <= 1e-3
 
 
+def test_with_a_neighbour_two_frames_away_only_a_trusted_frame_is_filled() -> None:
+    """``trusted_only`` (3 exposures): the same tested fill where the frame's fits have earned
+    trust, none at all where they have not."""
+    lin, flow_a, flow_b, clipped = _scene()
+    own = _own_flows(flow_a, flow_b, clipped)
+    motion = fit_motions(lin[:, 1], [own[0], own[1]])
+    args = (lin[:, 1], lin[:, 0], lin[:, 2], own, motion[:, 0], motion[:, 1],
+            torch.tensor([True]))
+    trust = motion_trust(lin[:, 1], lin[:, 0], lin[:, 2], own[:2], motion[:, 0], motion[:, 1])
+    assert float(trust) >= TRUST_MIN
+    plain = fill_global_motion(*args)
+    trusted = fill_global_motion(*args, trust=trust, trusted_only=True)
+    inner = (slice(26, 38), slice(36, 60))
+    torch.testing.assert_close(trusted[0][..., inner[0], inner[1]],
+                               flow_a[..., inner[0], inner[1]], atol=1e-3, rtol=0)
+    for t, p in zip(trusted, plain):
+        torch.testing.assert_close(t, p, atol=0, rtol=0)
+    untrusted = fill_global_motion(*args, trust=torch.tensor([TRUST_MIN - 0.01]),
+                                   trusted_only=True)
+    assert all(u is o for u, o in zip(untrusted, own))
+
+
 def test_the_network_fits_motions_only_when_configured() -> None:
     net = tiny_net(2)
     lin, *_ = _scene(64, 64)
@@ -268,11 +290,11 @@ def test_the_network_fits_motions_only_when_configured() -> None:
         assert off.motion is None
 
 
-def test_the_shipped_2_exposure_model_runs_it_and_the_3_exposure_model_does_not() -> None:
+def test_both_shipped_models_run_it() -> None:
     from hdrnet.inference import load_model
 
     assert load_model(None, 2).global_motion
-    assert not load_model(None, 3).global_motion
+    assert load_model(None, 3).global_motion  # its fill gated by trust (trusted_only)
 
 
 def test_the_global_candidate_mends_a_region_the_search_got_wrong() -> None:

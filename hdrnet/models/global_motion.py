@@ -28,7 +28,10 @@ takes out of view), only one neighbour sees the pixel and nothing can test the f
 fit fills that band too, from the neighbour that sees it, where the fits have earned trust:
 where both neighbours see the clipped pixels, they agree with the fits at least as well as
 with the own flows at :data:`TRUST_MIN` of them or more (:func:`motion_trust`, over the whole
-frame, before any tiling).
+frame, before any tiling). Where one of the two neighbours is two frames away (every missing
+exposure of a 3-exposure cycle), its flow spans twice the motion, and on scenes whose objects
+move on their own the agreement test alone lets wrong fits in; there the fits fill nothing in
+a frame that has not earned that trust.
 
 The same fit serves the flow search everywhere else (:func:`with_global_candidate`): after the
 local search, each pixel of a pair's flow takes the flow's own fit where that matches
@@ -378,7 +381,8 @@ def motion_trust(ref: Tensor, lin_a: Tensor, lin_b: Tensor, own: tuple[Tensor, T
 def fill_global_motion(ref: Tensor, lin_a: Tensor, lin_b: Tensor, flows: tuple[Tensor, ...],
                        motion_a: Tensor, motion_b: Tensor, darker: Tensor, scale: int = 1,
                        small_images: tuple[Tensor, Tensor, Tensor] | None = None,
-                       trust: Tensor | None = None) -> tuple[Tensor, ...]:
+                       trust: Tensor | None = None, trusted_only: bool = False
+                       ) -> tuple[Tensor, ...]:
     """The reference's flows and its neighbours' backward flows with the fitted hypothesis
     where the neighbours pick it (module docstring).
 
@@ -394,6 +398,8 @@ def fill_global_motion(ref: Tensor, lin_a: Tensor, lin_b: Tensor, flows: tuple[T
             (:func:`~hdrnet.models.unseen.downsampled`), if the caller has them.
         trust: (B,) :func:`motion_trust` of the whole frame; where it reaches
             :data:`TRUST_MIN` the fits also fill the band only one neighbour sees (None: never).
+        trusted_only: the fits fill nothing at all in a row whose ``trust`` is below
+            :data:`TRUST_MIN` (for a neighbour two or more frames away: module docstring).
 
     Returns:
         the four flows, replaced where picked.
@@ -409,6 +415,8 @@ def fill_global_motion(ref: Tensor, lin_a: Tensor, lin_b: Tensor, flows: tuple[T
         # tested: both warps inside the frame, the neighbours agree better and well
         tested = ((fit_err < own_err - MARGIN) & (fit_err < AGREE_MAX)).to(ref.dtype)
         tested = tested * (1.0 - oof_a) * (1.0 - oof_b)
+        if trusted_only and trust is not None:
+            tested = tested * (trust >= TRUST_MIN).to(tested.dtype).view(-1, 1, 1, 1)
         # untestable but trusted: exactly one warp leaves the frame; that neighbour's flow stays
         one_sided = torch.zeros_like(tested, dtype=torch.bool)
         if trust is not None:

@@ -248,8 +248,7 @@ class HDRNet(nn.Module):
 
     def _flow_pyramid(self, small: Tensor, is_dark: Tensor) -> list[Tensor]:
         """The flow CNN's pyramid, coarsest first, for a pair stacked as (2B, 3, h, w) (rows a,
-        then b; h, w multiples of its stride): each level on its own grid, rows a->b then
-        b->a."""
+        then b; h, w multiples of its stride): each level on its own grid, rows a->b then b->a."""
         feats = self.flow_net.encode(small, is_dark)
         b = small.shape[0] // 2
         swapped = [torch.cat([f[b:], f[:b]], 0) for f in feats]
@@ -447,7 +446,8 @@ class HDRNet(nn.Module):
                 rep(ref), grp(lin, ia), grp(lin, ib), (fa, fb, fa_back, fb_back),
                 grp_motion(flows.motion, ia), grp_motion(flows.motion, ib), darker,
                 scale=grid, small_images=small, trust=None if flows.motion_trust is None
-                else flows.motion_trust.transpose(0, 1).reshape(k * b))
+                else flows.motion_trust.transpose(0, 1).reshape(k * b),
+                trusted_only=self.num_exposures > 2)  # a neighbour K - 1 >= 2 frames away
         if small is not None and intermediates:  # the filled flows, for the caller (window tensors)
             flow_ref_to, flow_to_ref = flow_ref_to.clone(), flow_to_ref.clone()
             for g, (i, j) in enumerate(zip(ia, ib)):
