@@ -276,6 +276,36 @@ def test_with_a_neighbour_two_frames_away_only_a_trusted_frame_is_filled() -> No
     untrusted = fill_global_motion(*args, trust=torch.tensor([TRUST_MIN - 0.01]),
                                    trusted_only=True)
     assert all(u is o for u, o in zip(untrusted, own))
+    assert all(u is o for u, o in zip(fill_global_motion(*args, trusted_only=True), own))
+    # per row: of two copies of the frame, only the trusted one is filled
+    two = lambda x: tuple(map(two, x)) if isinstance(x, tuple) else torch.cat([x, x], 0)  # noqa: E731
+    both = fill_global_motion(*(two(a) for a in args[:6]), torch.tensor([True, True]),
+                              trust=torch.tensor([TRUST_MIN - 0.01, float(trust)]),
+                              trusted_only=True)
+    for got, t, o in zip(both, trusted, own):
+        torch.testing.assert_close(got[:1], o, atol=0, rtol=0)
+        torch.testing.assert_close(got[1:], t, atol=1e-6, rtol=0)
+
+
+@pytest.mark.parametrize("k", [2, 3])
+def test_the_network_gates_the_fill_by_trust_only_with_3_exposures(k, monkeypatch) -> None:
+    """The network asks for ``trusted_only`` exactly when a neighbour is two frames away."""
+    import hdrnet.models.network as network
+
+    seen = []
+
+    def spy(*args, **kwargs):
+        seen.append(kwargs["trusted_only"])
+        return fill_global_motion(*args, **kwargs)
+
+    monkeypatch.setattr(network, "fill_global_motion", spy)
+    ev = torch.tensor([{2: [-2.0, 1.0, -2.0], 3: [-2.0, 0.0, 2.0, -2.0, 0.0]}[k]])
+    radiance = torch.rand(1, 1, 3, 32, 32, generator=torch.Generator().manual_seed(0)) * 0.2
+    radiance[..., 8:24, 8:24] = 2.0  # a light: the bright reference clips there
+    lin = (radiance * torch.exp2(ev)[..., None, None, None]).clamp(0.0, 1.0)
+    with torch.no_grad():
+        tiny_net(k)(Frames(get_response("srgb").forward(lin), lin, ev))
+    assert seen and set(seen) == {k > 2}
 
 
 def test_the_network_fits_motions_only_when_configured() -> None:

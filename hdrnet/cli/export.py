@@ -30,7 +30,8 @@ def main(argv: list[str] | None = None) -> int:
                    help="comma-separated parts with no weights to switch off in the written "
                    "file's configuration: " + ", ".join(WEIGHTLESS_PARTS))
     p.add_argument("--with", dest="with_", default="", metavar="PARTS",
-                   help="comma-separated parts with no weights to switch on, as --without")
+                   help="comma-separated parts with no weights to switch on in the written file's "
+                   "configuration (the same parts as --without)")
     args = p.parse_args(argv)
     switches: dict[str, bool] = {}
     for option, listed, on in (("--without", args.without, False), ("--with", args.with_, True)):

@@ -399,7 +399,8 @@ def fill_global_motion(ref: Tensor, lin_a: Tensor, lin_b: Tensor, flows: tuple[T
         trust: (B,) :func:`motion_trust` of the whole frame; where it reaches
             :data:`TRUST_MIN` the fits also fill the band only one neighbour sees (None: never).
         trusted_only: the fits fill nothing at all in a row whose ``trust`` is below
-            :data:`TRUST_MIN` (for a neighbour two or more frames away: module docstring).
+            :data:`TRUST_MIN`, or in any row without ``trust`` (for a neighbour two or more
+            frames away: module docstring).
 
     Returns:
         the four flows, replaced where picked.
@@ -415,8 +416,9 @@ def fill_global_motion(ref: Tensor, lin_a: Tensor, lin_b: Tensor, flows: tuple[T
         # tested: both warps inside the frame, the neighbours agree better and well
         tested = ((fit_err < own_err - MARGIN) & (fit_err < AGREE_MAX)).to(ref.dtype)
         tested = tested * (1.0 - oof_a) * (1.0 - oof_b)
-        if trusted_only and trust is not None:
-            tested = tested * (trust >= TRUST_MIN).to(tested.dtype).view(-1, 1, 1, 1)
+        if trusted_only:  # no trust given: nothing has earned it
+            earned = (trust >= TRUST_MIN) if trust is not None else torch.zeros_like(darker)
+            tested = tested * earned.to(tested.dtype).view(-1, 1, 1, 1)
         # untestable but trusted: exactly one warp leaves the frame; that neighbour's flow stays
         one_sided = torch.zeros_like(tested, dtype=torch.bool)
         if trust is not None:
