@@ -405,6 +405,11 @@ def fill_global_motion(ref: Tensor, lin_a: Tensor, lin_b: Tensor, flows: tuple[T
     Returns:
         the four flows, replaced where picked.
     """
+    earned = None
+    if trusted_only:  # no trust given: nothing has earned it
+        earned = (trust >= TRUST_MIN) if trust is not None else torch.zeros_like(darker)
+        if not bool((earned & darker).any()):  # nothing to fill: the tests below are moot
+            return flows
     size = tuple(ref.shape[-2:])
     small = grid_size(size, scale)
     small_images = small_images or downsampled((ref, lin_a, lin_b), scale)
@@ -416,8 +421,7 @@ def fill_global_motion(ref: Tensor, lin_a: Tensor, lin_b: Tensor, flows: tuple[T
         # tested: both warps inside the frame, the neighbours agree better and well
         tested = ((fit_err < own_err - MARGIN) & (fit_err < AGREE_MAX)).to(ref.dtype)
         tested = tested * (1.0 - oof_a) * (1.0 - oof_b)
-        if trusted_only:  # no trust given: nothing has earned it
-            earned = (trust >= TRUST_MIN) if trust is not None else torch.zeros_like(darker)
+        if earned is not None:
             tested = tested * earned.to(tested.dtype).view(-1, 1, 1, 1)
         # untestable but trusted: exactly one warp leaves the frame; that neighbour's flow stays
         one_sided = torch.zeros_like(tested, dtype=torch.bool)
