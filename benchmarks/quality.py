@@ -42,6 +42,7 @@ import torch
 
 from hdrnet.inference import auto_scale, load_model
 from hdrnet.metrics import hdr_metrics, psnr_l_brightest
+from hdrnet.models.candidates import merge_true_exposures
 from hdrnet.models.inputs import Ablation, Flows, Frames, Scales
 from hdrnet.models.network import CANONICAL, HDRNet
 from hdrnet.photometry import tonemapped
@@ -85,15 +86,15 @@ def dis_flows(sample: dict) -> tuple[torch.Tensor, torch.Tensor]:
 
 
 @torch.no_grad()
-def oracle_hdr(net: HDRNet, sample: dict, scales: Scales = Scales()) -> torch.Tensor:
+def oracle_hdr(net: HDRNet, sample: dict, scales: Scales = Scales(), learned: bool = True
+               ) -> torch.Tensor:
     """The same merge with the true missing exposure(s), perfectly aligned, nothing occluded,
-    its head at the resolution ``scales`` gives it."""
+    its head at the resolution ``scales`` gives it (``learned=False``: its prior alone, a
+    hat-weighted merge of the true exposures)."""
     lin, ev = sample["lin"][None], sample["ev"][None]
     c = lin.shape[1] // 2
-    code = CANONICAL.forward(sample["oracle_lin"][None])  # [1, k, 3, H, W]
-    zeros = torch.zeros_like(code[:, :, :1])
-    return net.merge_candidates(lin[:, c], ev[:, c], code, code, code, zeros, zeros,
-                                sample["oracle_ev"][None],
+    return merge_true_exposures(net.merge, lin[:, c], ev[:, c], sample["oracle_lin"][None],
+                                sample["oracle_ev"][None], learned=learned,
                                 scale=net.merge.scale * scales.heads)
 
 
@@ -120,8 +121,8 @@ def run_method(net: HDRNet, sample: dict, method: str, scales: Scales = Scales()
     frames = Frames(sample["ldr"][None], sample["lin"][None], sample["ev"][None])
     ldr = frames.ldr
     c = ldr.shape[1] // 2
-    if method == "oracle":
-        return oracle_hdr(net, sample, scales)[0], None
+    if method in ("oracle", "oracle_prior"):
+        return oracle_hdr(net, sample, scales, learned=method == "oracle")[0], None
     if method in ("hdrnet", "cnn_only"):
         out = net(frames, scales=scales)
     elif method in ABLATIONS:  # the network with one part switched off
@@ -207,7 +208,7 @@ def evaluate(args: argparse.Namespace) -> list[dict]:
                     for phase in phases]
         methods = ["hdrnet", "no_occlusion_fixing", "no_refinement", "no_learned_merge",
                    "no_alignment", "dis",
-                   "true_flow", "oracle"]
+                   "true_flow", "oracle", "oracle_prior"]
         if net.unseen_fill:
             methods.insert(1, "no_unseen_fill")
         if net.coarse_hypothesis:
@@ -300,6 +301,7 @@ LABELS = {
     "dis": "OpenCV DIS flow (exposure-matched) + same merge",
     "true_flow": "the renderer's true flow + same occlusion test and heads",
     "oracle": "oracle: true missing exposure, same merge",
+    "oracle_prior": "oracle: true missing exposure, the merge's prior alone (hat-weighted)",
 }
 
 

@@ -97,16 +97,7 @@ class HDRLoss(nn.Module):
                 (default the network's own); the E_c motion term measures at
                 ``ec_motion_scale`` times it.
         """
-        terms: dict[str, Tensor] = {}
-        ev_min = batch["ev"].amin(1)
-        pred_h, gt_h = normalize_hdr(out["hdr"], ev_min), normalize_hdr(batch["hdr"], ev_min)
-        terms["hdr"] = (mu_law(pred_h) - mu_law(gt_h)).abs().mean()
-        linear_err = pred_h - gt_h  # the linear terms' error (normalised HDR)
-        if self.weights["hdr_linear"] > 0:
-            terms["hdr_linear"] = linear_err.abs().mean()
-        if self.weights["hdr_linear_mse"] > 0:
-            terms["hdr_linear_mse"] = linear_err.square().mean()
-
+        terms = self.hdr_terms(out["hdr"], batch)
         missing = out["missing"]  # [B, k, 3, H, W] canonical codes
         flat = missing.flatten(0, 1)
         if "oracle_lin" in batch:
@@ -118,8 +109,25 @@ class HDRLoss(nn.Module):
         terms["et"] = self._et(out)
         if self.needs_flow_levels and "flow_levels_ref_to" in out and "flow_ref_to" in batch:
             terms["flow"] = self._flow(out, batch)
-        total = sum(self.weights[name] * value for name, value in terms.items())
-        terms["loss"] = total
+        return self.weighted(terms)
+
+    def weighted(self, terms: dict[str, Tensor]) -> dict[str, Tensor]:
+        """``terms`` with their weighted sum added as ``loss``."""
+        terms["loss"] = sum(self.weights[name] * value for name, value in terms.items())
+        return terms
+
+    def hdr_terms(self, hdr: Tensor, batch: dict) -> dict[str, Tensor]:
+        """The terms on the HDR result alone (``hdr``, and ``hdr_linear``, ``hdr_linear_mse``
+        where weighted), unweighted: what a merge head trained on its own is scored by."""
+        terms: dict[str, Tensor] = {}
+        ev_min = batch["ev"].amin(1)
+        pred_h, gt_h = normalize_hdr(hdr, ev_min), normalize_hdr(batch["hdr"], ev_min)
+        terms["hdr"] = (mu_law(pred_h) - mu_law(gt_h)).abs().mean()
+        linear_err = pred_h - gt_h  # the linear terms' error (normalised HDR)
+        if self.weights["hdr_linear"] > 0:
+            terms["hdr_linear"] = linear_err.abs().mean()
+        if self.weights["hdr_linear_mse"] > 0:
+            terms["hdr_linear_mse"] = linear_err.square().mean()
         return terms
 
     def _ec_grad(self, ref_matched: Tensor, missing: Tensor) -> Tensor:

@@ -12,6 +12,7 @@ from lightning.pytorch.cli import LRSchedulerCallable, OptimizerCallable
 from hdrnet import __version__
 from hdrnet.losses import HDRLoss
 from hdrnet.metrics import epe, hdr_metrics
+from hdrnet.models.candidates import merge_true_exposures
 from hdrnet.models.inputs import Frames, Scales
 from hdrnet.models.network import HDRNet
 
@@ -94,13 +95,20 @@ class HDRVideoModule(L.LightningModule):
             :func:`hdrnet.inference.auto_scale`'s multipliers for the frame size, as
             ``hdrnet reconstruct`` does (frames of training size run as trained); "native"
             always runs as trained.
+        oracle_merge: train, validate and test the merge head alone on the true missing
+            exposure(s) of each window, perfectly aligned and nothing occluded
+            (:func:`~hdrnet.models.candidates.merge_true_exposures`), scored by the loss's
+            HDR terms: the upper bound of a merge, for the benchmark's oracle row. The flow
+            CNN and the refinement head are frozen; the data must have the true exposures
+            (``oracle_lin``: synthetic data has them).
     """
 
     def __init__(self, net: HDRNet, loss: HDRLoss | None = None,
                  optimizer: OptimizerCallable = _default_optimizer,
                  scheduler: LRSchedulerCallable | None = None,
                  weights: str | None = None, transfer_weights: str | None = None,
-                 frozen: list[str] | None = None, test_scale: str = "auto") -> None:
+                 frozen: list[str] | None = None, test_scale: str = "auto",
+                 oracle_merge: bool = False) -> None:
         super().__init__()
         if test_scale not in ("auto", "native"):
             raise ValueError(f"test_scale must be 'auto' or 'native', got {test_scale!r}")
@@ -115,7 +123,11 @@ class HDRVideoModule(L.LightningModule):
             net.load_state_dict(loaded.state_dict())
         if transfer_weights is not None:
             self.transferred = transfer_matching(net, transfer_weights)
-        self.frozen = freeze_parts(net, frozen or [])
+        self.oracle_merge = oracle_merge
+        frozen = list(frozen or [])
+        if oracle_merge:  # nothing but the merge head sees the true exposures
+            frozen += ["flow_net", "refine"]
+        self.frozen = freeze_parts(net, frozen)
         self.net = net
         self.loss = loss if loss is not None else HDRLoss()
         self.optimizer_factory = optimizer
@@ -148,11 +160,37 @@ class HDRVideoModule(L.LightningModule):
         return Scales()
 
     def _step(self, batch: dict, stage: str) -> torch.Tensor:
+        if self.oracle_merge:
+            return self._oracle_merge_step(batch, stage)
         want_levels = self.loss.needs_flow_levels and "flow_ref_to" in batch
         frames = Frames.of(batch)
         scales = self.scales_for(frames, stage)
         out = self.net(frames, scales=scales, flow_levels=want_levels)
         terms = self.loss(out, batch, self.net, flow_scale=self.net.flow_scale * scales.flow)
+        metrics = self._log_terms(terms, out["hdr"], batch, stage)
+        if "flow_ref_to" in batch and bool(batch.get("has_flow", torch.ones(1)).all()):
+            n = batch["ev"].shape[1]
+            idx = [i for i in range(n) if i != n // 2]
+            pred = out["flow_ref_to"][:, idx].flatten(0, 1).detach()
+            metrics["epe"] = epe(pred, batch["flow_ref_to"][:, idx].flatten(0, 1)).mean()
+        self._log_metrics(metrics, batch, stage)
+        return terms["loss"]
+
+    def _oracle_merge_step(self, batch: dict, stage: str) -> torch.Tensor:
+        """The merge head over the reference and the true missing exposure(s) (``oracle_merge``)."""
+        if "oracle_lin" not in batch:
+            raise ValueError("oracle_merge: the data has no true missing exposures "
+                             "(oracle_lin); only synthetic data has them")
+        c = batch["ev"].shape[1] // 2
+        scale = self.net.merge.scale * self.scales_for(Frames.of(batch), stage).heads
+        hdr = merge_true_exposures(self.net.merge, batch["lin"][:, c], batch["ev"][:, c],
+                                   batch["oracle_lin"], batch["oracle_ev"], scale=scale)
+        terms = self.loss.weighted(self.loss.hdr_terms(hdr, batch))
+        self._log_metrics(self._log_terms(terms, hdr, batch, stage), batch, stage)
+        return terms["loss"]
+
+    def _log_terms(self, terms: dict, hdr: torch.Tensor, batch: dict, stage: str) -> dict:
+        """Logs the loss and its terms; returns the HDR metrics of ``hdr`` (batch means)."""
         bs = batch["ldr"].shape[0]
         on_step = stage == "train"
         self.log_dict({f"{stage}/{k}": v.detach() for k, v in terms.items() if k != "loss"},
@@ -160,17 +198,14 @@ class HDRVideoModule(L.LightningModule):
                       prog_bar=False, sync_dist=not on_step)
         self.log(f"{stage}/loss", terms["loss"].detach(), on_step=on_step,
                  on_epoch=not on_step, batch_size=bs, prog_bar=True, sync_dist=not on_step)
-        metrics = {k: v.mean() for k, v in
-                   hdr_metrics(out["hdr"].detach(), batch["hdr"], batch["ev"].amin(1)).items()}
-        if "flow_ref_to" in batch and bool(batch.get("has_flow", torch.ones(1)).all()):
-            n = batch["ev"].shape[1]
-            idx = [i for i in range(n) if i != n // 2]
-            pred = out["flow_ref_to"][:, idx].flatten(0, 1).detach()
-            metrics["epe"] = epe(pred, batch["flow_ref_to"][:, idx].flatten(0, 1)).mean()
+        return {k: v.mean() for k, v in
+                hdr_metrics(hdr.detach(), batch["hdr"], batch["ev"].amin(1)).items()}
+
+    def _log_metrics(self, metrics: dict, batch: dict, stage: str) -> None:
+        on_step = stage == "train"
         self.log_dict({f"{stage}/{k}": v for k, v in metrics.items()}, on_step=on_step,
-                      on_epoch=not on_step, batch_size=bs, prog_bar=stage != "train",
-                      sync_dist=not on_step)
-        return terms["loss"]
+                      on_epoch=not on_step, batch_size=batch["ldr"].shape[0],
+                      prog_bar=stage != "train", sync_dist=not on_step)
 
     def training_step(self, batch: dict, batch_idx: int) -> torch.Tensor:
         return self._step(batch, "train")

@@ -76,6 +76,19 @@ def test_heads_2exp_freezes_the_flow_cnn_of_the_shipped_model(base, capsys):
         assert heads["data"][key] == fine[f"data.{key}"], key
 
 
+def test_oracle_merge_2exp_trains_the_shipped_merge_on_true_exposures(capsys):
+    oracle = _resolved("oracle_merge_2exp.yaml", capsys)
+    fine = yaml.safe_load((CONFIGS / "finetune_2exp.yaml").read_text())
+    assert oracle["model"]["oracle_merge"] is True
+    assert oracle["model"]["weights"] == "default"
+    assert oracle["data"]["seed"] == 5  # fresh windows
+    assert oracle["trainer"]["callbacks"][0]["init_args"]["dirpath"] == \
+        "checkpoints/oracle_merge_2exp"
+    assert oracle["model"]["scheduler"]["init_args"]["T_max"] == oracle["trainer"]["max_steps"]
+    for key in ("crop_size", "photo_probability", "max_motion"):
+        assert oracle["data"][key] == fine[f"data.{key}"], key
+
+
 def test_heads_2exp_mse_adds_the_squared_linear_term_to_heads_2exp(capsys):
     heads = _resolved("heads_2exp.yaml", capsys)
     mse = _resolved("heads_2exp_mse.yaml", capsys)

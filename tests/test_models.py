@@ -437,3 +437,41 @@ def test_ec_motion_moves_l_not_the_flow_cnn():
     loss(out, batch, net)["loss"].backward()
     assert all(p.grad is None or p.grad.abs().sum() == 0 for p in net.flow_net.parameters())
     assert sum(p.grad.abs().sum() for p in net.refine.parameters() if p.grad is not None) > 0
+
+
+def test_oracle_merge_trains_the_merge_head_alone_on_the_true_exposures():
+    from torch.utils.data import default_collate
+
+    from hdrnet.data import SyntheticHDRVideoDataset
+    from hdrnet.metrics import hdr_metrics
+    from hdrnet.models.candidates import merge_true_exposures
+    from hdrnet.module import HDRVideoModule
+
+    net = tiny_net().train()
+    module = HDRVideoModule(net, oracle_merge=True)
+    assert module.frozen == ["flow_net", "refine"]
+    opt = module.configure_optimizers()
+    assert {id(p) for g in opt.param_groups for p in g["params"]} == {
+        id(p) for p in net.merge.parameters()}
+    ds = SyntheticHDRVideoDataset(2, size=(48, 64), exposures=(-2.0, 1.0), seed=3)
+    batch = default_collate([ds[0], ds[1]])
+    c = batch["ev"].shape[1] // 2
+    # the step's loss is the HDR term of the merge of the true exposures, nothing else
+    hdr = merge_true_exposures(net.merge, batch["lin"][:, c], batch["ev"][:, c],
+                               batch["oracle_lin"], batch["oracle_ev"])
+    expected = module.loss.weighted(module.loss.hdr_terms(hdr, batch))["loss"]
+    loss = module.training_step(batch, 0)
+    assert torch.allclose(loss, expected)
+    before = {n: p.detach().clone() for n, p in net.named_parameters()}
+    loss.backward()
+    opt.step()
+    changed = {n for n, p in net.named_parameters() if not torch.equal(p, before[n])}
+    assert changed and all(n.startswith("merge.") for n in changed)
+    # the true exposures given, the prior alone (a hat-weighted merge) is close to the truth
+    prior = merge_true_exposures(net.merge, batch["lin"][:, c], batch["ev"][:, c],
+                                 batch["oracle_lin"], batch["oracle_ev"], learned=False)
+    assert hdr_metrics(prior, batch["hdr"], batch["ev"].amin(1))["psnr_t"].min() > 35.0
+    with pytest.raises(ValueError, match="no true missing exposures"):
+        module.training_step({k: v for k, v in batch.items() if k != "oracle_lin"}, 0)
+    with pytest.raises(ValueError, match="leaves nothing to train"):
+        HDRVideoModule(tiny_net(), oracle_merge=True, frozen=["merge"])

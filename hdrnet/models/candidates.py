@@ -11,7 +11,7 @@ from hdrnet.models.heads import MergeHead
 from hdrnet.models.occlusion import warp_agreement
 from hdrnet.photometry import CANONICAL, clip_consistency, clipped_floor, hat_weight, reference_band
 
-__all__ = ["merge_candidates", "DARK_TIE_BREAK", "DARK_TIE_SHARPNESS"]
+__all__ = ["merge_candidates", "merge_true_exposures", "DARK_TIE_BREAK", "DARK_TIE_SHARPNESS"]
 
 #: merge prior: a tiny weight for the darker candidates, so that where every candidate is
 #: saturated the darkest one (which clips highest) wins; it falls by 2^-4 per stop brighter
@@ -61,3 +61,17 @@ def merge_candidates(head: MergeHead, ref_lin: Tensor, ev_ref: Tensor, missing: 
     # never below what a clipped reference proves, never far from a well-exposed one
     return reference_band(clipped_floor(hdr, ref_lin, ev_ref), ref_lin, ev_ref,
                           ref_code=ref_code)
+
+
+def merge_true_exposures(head: MergeHead, ref_lin: Tensor, ev_ref: Tensor, true_lin: Tensor,
+                         true_ev: Tensor, *, learned: bool = True, scale: int | None = None
+                         ) -> Tensor:
+    """``head``'s merge of the reference with the true missing exposure(s) of the same instant
+    (B, k, 3, H, W, linear; EVs (B, k)), standing in for the refined exposures and both warps,
+    perfectly aligned and nothing occluded: what the merge reaches when alignment and refinement
+    are perfect (the quality benchmark's oracle rows; ``HDRVideoModule(oracle_merge=True)``
+    trains a merge head on it)."""
+    code = CANONICAL.forward(true_lin)
+    unoccluded = torch.zeros_like(code[:, :, :1])
+    return merge_candidates(head, ref_lin, ev_ref, code, code, code, unoccluded, unoccluded,
+                            true_ev, learned=learned, scale=scale)
