@@ -1,6 +1,7 @@
-# The upper bound of the merge (issue 7): the shipped 2-exposure merge head trained on the true
-# missing exposure of each window, perfectly aligned and nothing occluded (model.oracle_merge),
-# scored by the HDR terms alone. The flow CNN and the refinement head are not used. Then
+# The merge given perfect alignment and refinement (issue 7's "merge trained with the true
+# exposures"): the shipped 2-exposure merge head trained on the true missing exposure of each
+# window, perfectly aligned and nothing occluded (model.oracle_merge), scored by the HDR terms
+# alone. The flow CNN and the refinement head are not used. Then
 #   hdrnet export checkpoints/oracle_merge_2exp/last.ckpt /tmp/oracle_merge_2exp.pt
 #   python benchmarks/quality.py --exposures 2 --methods oracle,oracle_prior \
 #       --weights /tmp/oracle_merge_{k}exp.pt

@@ -98,9 +98,9 @@ class HDRVideoModule(L.LightningModule):
         oracle_merge: train, validate and test the merge head alone on the true missing
             exposure(s) of each window, perfectly aligned and nothing occluded
             (:func:`~hdrnet.models.candidates.merge_true_exposures`), scored by the loss's
-            HDR terms: the upper bound of a merge, for the benchmark's oracle row. The flow
-            CNN and the refinement head are frozen; the data must have the true exposures
-            (``oracle_lin``: synthetic data has them).
+            HDR terms: the merge given perfect alignment and refinement, for the benchmark's
+            oracle rows. The flow CNN and the refinement head are frozen; the data must have
+            the true exposures (``oracle_lin``: synthetic data has them).
     """
 
     def __init__(self, net: HDRNet, loss: HDRLoss | None = None,
