@@ -9,9 +9,10 @@ import torch.nn.functional as F
 from conftest import tiny_net
 from torch import Tensor
 
-from hdrnet.models.alignment import align_homography
+from hdrnet.models.alignment import align_homography, best_start
 from hdrnet.models.global_motion import (
     TRUST_MIN,
+    constant_velocity,
     fill_global_motion,
     fit_homography,
     fit_motions,
@@ -392,3 +393,45 @@ def test_panning_samples_move_by_a_homography_with_exact_flows() -> None:
     aligned = float((warped - s["oracle_lin"][:1])[inside].abs().mean())
     unaligned = float((s["lin"][c - 1:c] - s["oracle_lin"][:1])[inside].abs().mean())
     assert aligned < 0.5 * unaligned
+
+
+def test_a_far_frames_motion_continues_the_adjacent_ones_where_its_own_flow_is_wrong() -> None:
+    # a camera turning at a constant rate: the frame d away moves by H^d; the far frames'
+    # flows point the wrong way (as a search over twice the motion can end)
+    h, w = 96, 128
+    src = _texture(h, w)
+    homs = {d: _turning_camera(0.08 * d, 100.0, (63.5, 47.5)) for d in (-2, -1, 1, 2)}
+    frames = {d: backward_warp(src, motion_field(inverse_homography(m), (h, w)))
+              for d, m in homs.items()}
+    offsets = [-2, -1, 0, 1, 2]
+    flows = [motion_field(homs[d], (h, w)) * (-1.0 if abs(d) == 2 else 1.0) if d else
+             torch.zeros(1, 2, h, w) for d in offsets]
+    lin = [frames[d] if d else None for d in offsets]
+    gains = torch.ones(1, 5)
+    inner = (slice(16, -16), slice(24, -24))
+    err = lambda m, d: float((motion_field(m, (h, w)) - motion_field(homs[d], (h, w)))  # noqa: E731
+                             [..., inner[0], inner[1]].norm(dim=1).mean())
+    alone = fit_motions(src, flows, frames=lin, gains=gains)
+    continued = fit_motions(src, flows, frames=lin, gains=gains, offsets=offsets)
+    for i, d in enumerate(offsets):
+        if abs(d) == 2:  # the fit to its own flow is far off; the continued start is right
+            assert err(alone[:, i], d) > 5.0
+            assert err(continued[:, i], d) < 0.1
+        elif d:  # the adjacent frames are as before
+            torch.testing.assert_close(continued[:, i], alone[:, i])
+    # the continued motions themselves: H^2 from the same side, (H^-1)^2 from the other
+    pred = constant_velocity([homs[-2], homs[-1], torch.eye(3)[None], homs[1], homs[2]],
+                             offsets, 0)
+    assert len(pred) == 2
+    for m in pred:
+        assert err(m, -2) < 0.01
+
+
+def test_the_best_start_is_the_candidate_whose_warp_matches() -> None:
+    h, w = 64, 96
+    src = _texture(h, w)
+    hom = _turning_camera(0.1, 80.0, (47.5, 31.5))
+    dst = backward_warp(src, motion_field(inverse_homography(hom), (h, w)))
+    wrong = inverse_homography(hom)
+    got = best_start(src, dst, [wrong, hom, torch.eye(3)[None]], torch.ones(1, 1, h, w))
+    torch.testing.assert_close(got, hom)

@@ -13,7 +13,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
-__all__ = ["align_homography", "ALIGN_LEVELS", "ALIGN_ITERS", "ALIGN_FINE_ITERS", "ALIGN_SCALE"]
+__all__ = ["align_homography", "best_start", "ALIGN_LEVELS", "ALIGN_ITERS", "ALIGN_FINE_ITERS", "ALIGN_SCALE"]
 
 #: pyramid levels (the image and its halvings), Gauss-Newton rounds per level, and the Cauchy
 #: weights' scale (code units)
@@ -80,6 +80,32 @@ def align_homography(src: Tensor, dst: Tensor, hom: Tensor, weight: Tensor,
         hn = torch.where(keep[:, None, None], hn, start)
         out = torch.linalg.inv(norm) @ hn @ norm
         return (out / out[:, 2:, 2:]).to(torch.promote_types(hom.dtype, torch.float32))
+
+
+def best_start(src: Tensor, dst: Tensor, candidates: list[Tensor], weight: Tensor,
+               scale: float = ALIGN_SCALE) -> Tensor:
+    """Of several starting homographies (each (B, 3, 3), pixels of ``src`` to ``dst``), per
+    row the one whose warp of ``dst`` matches ``src`` best: the lowest robust cost (Cauchy,
+    ``scale``) over the pixels of ``weight`` that every candidate keeps inside the frame, so
+    that all are scored on the same pixels. The images as for :func:`align_homography`."""
+    with torch.no_grad(), torch.autocast(src.device.type, enabled=False):
+        _, _, h, w = src.shape
+        kw = {"dtype": torch.float64, "device": src.device}
+        norm = torch.tensor([[2.0 / w, 0.0, 1.0 / w - 1.0], [0.0, 2.0 / h, 1.0 / h - 1.0],
+                             [0.0, 0.0, 1.0]], **kw)
+        s, d = src.float(), dst.float()
+        residuals, counted = [], weight.float().flatten(1).double()
+        for hom in candidates:
+            hn = norm @ hom.double() @ torch.linalg.inv(norm)
+            r, inside, _ = _photometric(hn / hn[:, 2:, 2:], s, d)
+            residuals.append(r.double())
+            counted = counted * inside.double()
+        costs = torch.stack([(counted * torch.log1p((r / scale) ** 2)).sum(1)
+                             for r in residuals], 1)  # [B, C]
+        costs = torch.where(torch.isfinite(costs), costs, torch.inf)
+        pick = costs.argmin(1)  # ties: the first
+        stacked = torch.stack([c.to(candidates[0].dtype) for c in candidates], 1)
+        return stacked[torch.arange(stacked.shape[0], device=src.device), pick]
 
 
 def _photometric(hn: Tensor, src: Tensor, stack: Tensor) -> tuple[Tensor, Tensor, Tensor | None]:

@@ -47,14 +47,14 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
-from hdrnet.models.alignment import align_homography
+from hdrnet.models.alignment import align_homography, best_start
 from hdrnet.models.hypotheses import box_difference, select_flows
 from hdrnet.models.occlusion import out_of_frame
 from hdrnet.models.unseen import downsampled, grid_size, unseen_mask
 from hdrnet.models.warp import backward_warp, resize_flow
 from hdrnet.photometry import CANONICAL
 
-__all__ = ["fit_homography", "fit_motions", "window_motions", "motion_field",
+__all__ = ["fit_homography", "fit_motions", "constant_velocity", "window_motions", "motion_field",
            "inverse_homography", "shift_homography", "largest_displacement",
            "with_global_candidate", "motion_trust", "fill_global_motion", "FIT_CLIPPED_MAX",
            "MARGIN", "AGREE_MAX", "TRUST_MIN"]
@@ -166,7 +166,7 @@ def fit_homography(flow: Tensor, weight: Tensor, step: int = 1,
 
 def fit_motions(ref: Tensor, ref_to: list[Tensor], grid: int = 1,
                 frames: list[Tensor | None] | None = None, gains: Tensor | None = None,
-                small: list[Tensor] | None = None) -> Tensor:
+                small: list[Tensor] | None = None, offsets: list[int] | None = None) -> Tensor:
     """Homographies (B, M, 3, 3) fitted to the reference's flows to M frames over the whole
     frame, where the reference is well exposed (its :func:`~hdrnet.models.unseen.unseen_mask`
     on the flow grid below :data:`FIT_CLIPPED_MAX`), each then refined on the images
@@ -181,6 +181,12 @@ def fit_motions(ref: Tensor, ref_to: list[Tensor], grid: int = 1,
         gains: (B, M) each frame's exposure ratio to the reference, 2^(EV_ref - EV).
         small: the reference (first) and ``frames`` (None kept) already area-downsampled to
             the flow grid (:func:`~hdrnet.models.unseen.downsampled`), if the caller has them.
+        offsets: each frame's distance in frames from the reference (negative: before it).
+            Given with ``frames``, the nearest frames are aligned first, and a frame two or
+            more away starts its alignment from the best (:func:`~hdrnet.models.alignment.best_start`)
+            of its own flow's fit and the adjacent frames' motions continued at constant
+            velocity (:func:`constant_velocity`): its flow spans twice the motion and more,
+            and is often wrong as a whole where the adjacent ones are right.
     """
     with torch.no_grad():
         lo = small[0] if small is not None else downsampled((ref,), grid)[0]
@@ -196,15 +202,41 @@ def fit_motions(ref: Tensor, ref_to: list[Tensor], grid: int = 1,
         if frames is not None:
             src = _luma_code(lo)
             well = ((clipped < FIT_CLIPPED_MAX) & (src > ALIGN_DARK)).to(lo.dtype)
-            for i, frame in enumerate(frames):
-                if frame is None:
+            order = list(range(len(frames)))
+            if offsets is not None:  # nearest first: the far frames' starts use them
+                order.sort(key=lambda i: abs(offsets[i]))
+            for i in order:
+                if frames[i] is None:
                     continue
-                there = small[1 + i] if small is not None else downsampled((frame,), grid)[0]
+                there = small[1 + i] if small is not None else downsampled((frames[i],), grid)[0]
                 dst = _luma_code(there * gains[:, i].view(-1, 1, 1, 1))
-                aligned = align_homography(src, dst, _on_grid(homs[i], grid),
-                                           well * (1.0 - unseen_mask(there, ones)))
-                homs[i] = _on_grid(aligned, grid, inverse=True)
+                mask = well * (1.0 - unseen_mask(there, ones))
+                start = _on_grid(homs[i], grid)
+                if offsets is not None and abs(offsets[i]) >= 2:
+                    continued = constant_velocity(homs, offsets, i)
+                    if continued:
+                        start = best_start(src, dst, [start] + [_on_grid(h, grid) for h in continued],
+                                           mask)
+                homs[i] = _on_grid(align_homography(src, dst, start, mask), grid, inverse=True)
         return torch.stack(homs, 1)
+
+
+def constant_velocity(homs: list[Tensor], offsets: list[int], i: int) -> list[Tensor]:
+    """The motions (B, 3, 3) that the frames adjacent to the reference predict for frame
+    ``i``, ``offsets[i]`` = d frames away, if the camera keeps its velocity: H_s^|d| from the
+    adjacent frame on the same side (s = sign d) and H_-s^-|d| from the one on the other. A
+    camera turning at a constant rate moves the image by exactly these (the rotations
+    compose); ``homs`` and ``offsets`` as for :func:`fit_motions`."""
+    d = offsets[i]
+    step = 1 if d > 0 else -1
+    out = []
+    for j, off in enumerate(offsets):
+        if off == step:
+            out.append(_matrix_op(lambda m: torch.linalg.matrix_power(m, abs(d)), homs[j]))
+        elif off == -step:
+            out.append(_matrix_op(lambda m: torch.linalg.matrix_power(torch.linalg.inv(m), abs(d)),
+                                  homs[j]))
+    return out
 
 
 def _grid_to_frame(grid: int, device: torch.device) -> Tensor:
@@ -240,7 +272,8 @@ def window_motions(lin: list[Tensor], ev: Tensor, ref_to: list[Tensor], grid: in
     small = downsampled(tuple(lin), grid)  # every frame once on the flow grid
     others = [x if i != c else None for i, x in enumerate(lin)]
     motion = fit_motions(lin[c], ref_to, grid, others, gains,
-                         [small[c]] + [x if i != c else None for i, x in enumerate(small)])
+                         [small[c]] + [x if i != c else None for i, x in enumerate(small)],
+                         offsets=[i - c for i in range(len(lin))])
     trust = [motion_trust(lin[c], lin[i], lin[j], (ref_to[i], ref_to[j]), motion[:, i],
                           motion[:, j], grid, (small[c], small[i], small[j]))
              for i, j in zip(*groups)]
