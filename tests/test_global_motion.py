@@ -435,3 +435,8 @@ def test_the_best_start_is_the_candidate_whose_warp_matches() -> None:
     wrong = inverse_homography(hom)
     got = best_start(src, dst, [wrong, hom, torch.eye(3)[None]], torch.ones(1, 1, h, w))
     torch.testing.assert_close(got, hom)
+    # a margin keeps the first unless another beats it by that fraction of its cost
+    close = hom.clone()
+    close[0, 0, 2] += 0.02  # a fiftieth of a pixel off: about the same cost
+    assert torch.equal(best_start(src, dst, [close, hom], torch.ones(1, 1, h, w), margin=0.05),
+                       close)

@@ -83,11 +83,12 @@ def align_homography(src: Tensor, dst: Tensor, hom: Tensor, weight: Tensor,
 
 
 def best_start(src: Tensor, dst: Tensor, candidates: list[Tensor], weight: Tensor,
-               scale: float = ALIGN_SCALE) -> Tensor:
+               scale: float = ALIGN_SCALE, margin: float = 0.0) -> Tensor:
     """Of several starting homographies (each (B, 3, 3), pixels of ``src`` to ``dst``), per
     row the one whose warp of ``dst`` matches ``src`` best: the lowest robust cost (Cauchy,
     ``scale``) over the pixels of ``weight`` that every candidate keeps inside the frame, so
-    that all are scored on the same pixels. The images as for :func:`align_homography`."""
+    that all are scored on the same pixels. The others must beat the first candidate's cost
+    by the fraction ``margin``. The images as for :func:`align_homography`."""
     with torch.no_grad(), torch.autocast(src.device.type, enabled=False):
         _, _, h, w = src.shape
         kw = {"dtype": torch.float64, "device": src.device}
@@ -103,6 +104,7 @@ def best_start(src: Tensor, dst: Tensor, candidates: list[Tensor], weight: Tenso
         costs = torch.stack([(counted * torch.log1p((r / scale) ** 2)).sum(1)
                              for r in residuals], 1)  # [B, C]
         costs = torch.where(torch.isfinite(costs), costs, torch.inf)
+        costs[:, 1:] = costs[:, 1:] / (1.0 - margin)
         pick = costs.argmin(1)  # ties: the first
         stacked = torch.stack([c.to(candidates[0].dtype) for c in candidates], 1)
         return stacked[torch.arange(stacked.shape[0], device=src.device), pick]

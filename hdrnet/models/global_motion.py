@@ -91,6 +91,12 @@ AGREE_MAX = 0.05
 #: and 0.8 gave 38.96 and 38.74 dB PSNR-L on a fast pan; without the test the layered scenes'
 #: fast rows lost 0.33 dB PSNR-T at 256²; docs/quality_history.md)
 TRUST_MIN = 0.5
+#: a far frame's motion continued from the adjacent frames (:func:`constant_velocity`) must
+#: match this fraction better than its own aligned fit to replace it. The cost ratios seen
+#: (3 exposures, pan 384×256, the frames two away from a bright reference): 0.99–1.10 at 6 px
+#: per frame, where the own fit is the more precise (0.10 against 0.17 px from the true
+#: flow); 0.11–0.94 at 40 px, where it is 14 px off and the continued motion 0.06 px
+CONTINUE_MARGIN = 0.05
 #: the darkest reference luminance (code) the image alignment reads (darker pixels are the
 #: amplified noise of the darker neighbour)
 ALIGN_DARK = 0.05
@@ -183,10 +189,11 @@ def fit_motions(ref: Tensor, ref_to: list[Tensor], grid: int = 1,
             the flow grid (:func:`~hdrnet.models.unseen.downsampled`), if the caller has them.
         offsets: each frame's distance in frames from the reference (negative: before it).
             Given with ``frames``, the nearest frames are aligned first, and a frame two or
-            more away starts its alignment from the best (:func:`~hdrnet.models.alignment.best_start`)
-            of its own flow's fit and the adjacent frames' motions continued at constant
-            velocity (:func:`constant_velocity`): its flow spans twice the motion and more,
-            and is often wrong as a whole where the adjacent ones are right.
+            more away is aligned again from the adjacent frames' motions continued at
+            constant velocity (:func:`constant_velocity`) where one of those matches better
+            than its own aligned fit (:func:`~hdrnet.models.alignment.best_start`): its flow
+            spans twice the motion and more, and is often wrong as a whole where the
+            adjacent ones are right.
     """
     with torch.no_grad():
         lo = small[0] if small is not None else downsampled((ref,), grid)[0]
@@ -211,13 +218,17 @@ def fit_motions(ref: Tensor, ref_to: list[Tensor], grid: int = 1,
                 there = small[1 + i] if small is not None else downsampled((frames[i],), grid)[0]
                 dst = _luma_code(there * gains[:, i].view(-1, 1, 1, 1))
                 mask = well * (1.0 - unseen_mask(there, ones))
-                start = _on_grid(homs[i], grid)
-                if offsets is not None and abs(offsets[i]) >= 2:
-                    continued = constant_velocity(homs, offsets, i)
-                    if continued:
-                        start = best_start(src, dst, [start] + [_on_grid(h, grid) for h in continued],
-                                           mask)
-                homs[i] = _on_grid(align_homography(src, dst, start, mask), grid, inverse=True)
+                aligned = align_homography(src, dst, _on_grid(homs[i], grid), mask)
+                continued = (constant_velocity(homs, offsets, i)
+                             if offsets is not None and abs(offsets[i]) >= 2 else [])
+                if continued:  # aligned again from a continued motion that matches better
+                    best = best_start(src, dst, [aligned] + [_on_grid(h, grid) for h in continued],
+                                      mask, margin=CONTINUE_MARGIN)
+                    redo = (best != aligned).flatten(1).any(1)  # [B]
+                    if bool(redo.any()):
+                        aligned = torch.where(redo[:, None, None],
+                                              align_homography(src, dst, best, mask), aligned)
+                homs[i] = _on_grid(aligned, grid, inverse=True)
         return torch.stack(homs, 1)
 
 
