@@ -5,6 +5,7 @@
     python benchmarks/quality.py --quick         # tiny, for CI
     python benchmarks/quality.py --paired        # each scene with every exposure as reference
     python benchmarks/quality.py --content pan   # a panning camera (a homography per frame)
+    python benchmarks/quality.py --content pan_object   # the same, and an object moving on its own
 
 Motion presets scale with the frame's shorter side (6 / 40 px per frame at 256² for slow /
 fast: 17 / 112 px at 720p), as the same scene filmed at a higher resolution moves. Frames above
@@ -194,11 +195,11 @@ def evaluate(args: argparse.Namespace) -> list[dict]:
         # seeds), so the per-reference means compare like with like
         phases = range(k) if args.paired else [None]
         seed = BENCH_SEED + 1000 * k + (0 if motion == "slow" else 500)
-        if args.content == "pan":  # a turning camera over a wide static scene
+        if args.content in ("pan", "pan_object"):  # a turning camera over a wide scene
             pan = SceneConfig(height=hw[0], width=hw[1], motion=motion).motion_px()
             sets = [PanningHDRVideoDataset(args.samples, hw, tuple(patterns[k]), seed + 100,
                                            pan=pan, scene=SceneConfig(photo_probability=args.photos),
-                                           phase=phase)
+                                           phase=phase, moving_object=args.content == "pan_object")
                     for phase in phases]
         else:
             sets = [SyntheticHDRVideoDataset(args.samples, size=hw, exposures=tuple(patterns[k]),
@@ -330,10 +331,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--sizes", default="256",
                    help="comma-separated frame sizes: N (N x N), 720p, 1080p, 2160p or WxH")
     p.add_argument("--motions", default="slow,fast")
-    p.add_argument("--content", default="layers", choices=("layers", "pan"),
+    p.add_argument("--content", default="layers", choices=("layers", "pan", "pan_object"),
                    help="layers: the procedural clips (moving layers, a camera that moves in its "
                         "image plane); pan: a camera turning over a wide static scene (the "
-                        "motion preset is its image motion at the frame centre)")
+                        "motion preset is its image motion at the frame centre); pan_object: "
+                        "the same with one object moving on its own across it")
     p.add_argument("--methods", default=None,
                    help="comma-separated subset of the rows (e.g. hdrnet,no_unseen_fill,dis)")
     p.add_argument("--photos", type=float, default=0.0,

@@ -395,6 +395,30 @@ def test_panning_samples_move_by_a_homography_with_exact_flows() -> None:
     assert aligned < 0.5 * unaligned
 
 
+def test_a_panning_sample_with_a_moving_object_keeps_exact_flows() -> None:
+    from hdrnet.data.datasets import PanningHDRVideoDataset
+
+    kw = {"pan": 6.0, "phase": 1}  # a bright reference, darker neighbours: little clips
+    plain = PanningHDRVideoDataset(1, (96, 128), (-2.0, 1.0), seed=3, **kw)[0]
+    moving = PanningHDRVideoDataset(1, (96, 128), (-2.0, 1.0), seed=3, moving_object=True, **kw)[0]
+    obj = (plain["hdr"] - moving["hdr"]).abs().amax(0) > 1e-6  # the object at the reference
+    assert 0.005 < float(obj.float().mean()) < 0.5
+    # the object moves on its own: its pixels' flows are not the pan's
+    differs = (plain["flow_ref_to"] - moving["flow_ref_to"]).norm(dim=1) > 0.5  # [N, H, W]
+    assert bool(differs[0][obj].any()) and not bool(differs[0][~obj].any())
+    # the two neighbours share an exposure: warped by the true flows they agree where both
+    # see the reference's pixel, the object's included
+    wa, wb = (backward_warp(moving["lin"][i:i + 1], moving["flow_ref_to"][i:i + 1])[0]
+              for i in (0, 2))
+    seen = ((moving["occ_ref_to"][0, 0] < 0.5) & (moving["occ_ref_to"][2, 0] < 0.5)
+            & (torch.maximum(wa, wb).amax(0) < 0.95) & (torch.minimum(wa, wb).amax(0) > 0.1))
+    gap = (wa - wb).abs().mean(0)  # the noise of two 8-bit frames, and motion edges
+    assert int((seen & obj).sum()) > 100
+    assert float(gap[seen & obj].mean()) < 1.5 * float(gap[seen & ~obj].mean()) + 0.005
+    # the scene behind the object in a neighbour is occluded there
+    assert float(moving["occ_ref_to"].mean()) > float(plain["occ_ref_to"].mean())
+
+
 def test_a_far_frames_motion_continues_the_adjacent_ones_where_its_own_flow_is_wrong() -> None:
     # a camera turning at a constant rate: the frame d away moves by H^d; the far frames'
     # flows point the wrong way (as a search over twice the motion can end)

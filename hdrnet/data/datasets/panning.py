@@ -7,6 +7,12 @@ image by a homography, H_t = K R(t) K^-1, which no similarity or affine motion m
 from the frame centre: this is the motion of a panning shot, which the layered clips
 (similarity motion) do not have. The flows are exact (analytic, up to bilinear sampling of the
 scene); a pixel is occluded only where its ray leaves the frame.
+
+``moving_object=True`` adds what a panning shot of a street or a room usually holds: one
+object that moves across the frame on its own (a procedural foreground layer,
+:func:`~hdrnet.data.synthetic.generate_clip` with one layer, at about the pan's speed in pixels
+per frame but in its own direction), pasted over the panned scene. Its pixels take its own
+exact flows, and the scene's pixels it covers in a frame are occluded there.
 """
 
 from __future__ import annotations
@@ -22,11 +28,18 @@ from torch import Tensor
 from hdrnet.cycle import frames_per_sample
 from hdrnet.data.datasets.sample import _check_size, _SeededDataset, make_sample
 from hdrnet.data.synthetic import SceneConfig, generate_clip, random_camera
+from hdrnet.models.warp import backward_warp
 
 __all__ = ["PanningHDRVideoDataset", "turning_homography"]
 
 #: horizontal field of view of the camera (degrees)
 FIELD_OF_VIEW = 60.0
+#: the moving object's radius range, as a fraction of the frame's shorter side (a person or a
+#: car in a panning shot; the layered clips' objects are drawn from 0.08-0.3)
+OBJECT_RADIUS = (0.15, 0.3)
+#: the object's rendered edge ramp (px): hard, so that the pixels its label marks are the
+#: object's alone (an anti-aliased rim would carry its clip's own background along)
+OBJECT_EDGE = 1e-3
 
 
 def turning_homography(angle: float, focal: float, centre: tuple[float, float]) -> Tensor:
@@ -63,6 +76,7 @@ class PanningHDRVideoDataset(_SeededDataset):
             its turn rate uniformly from it and turns left or right at random (overrides
             ``pan``; for training).
         ev_jitter: a per-sample offset ~ U(-ev_jitter, ev_jitter) of the whole cycle.
+        moving_object: one object moving on its own over the panned scene (module docstring).
 
     Example:
         >>> ds = PanningHDRVideoDataset(1, (64, 96), (-2.0, 1.0), seed=5, pan=4.0)
@@ -73,7 +87,7 @@ class PanningHDRVideoDataset(_SeededDataset):
     def __init__(self, num_samples: int, size: int | Sequence[int], exposures: Sequence[float],
                  seed: int, pan: float = 6.0, scene: SceneConfig | None = None,
                  phase: int | None = None, pan_range: tuple[float, float] | None = None,
-                 ev_jitter: float = 0.0) -> None:
+                 ev_jitter: float = 0.0, moving_object: bool = False) -> None:
         super().__init__(num_samples, exposures, seed)
         self.size = _check_size(size)
         limit = self.size[1] / 4
@@ -92,6 +106,7 @@ class PanningHDRVideoDataset(_SeededDataset):
             raise ValueError(f"phase must be None or 0..{len(self.exposures) - 1}, got {phase!r}")
         self.pan, self.phase = float(pan), phase
         self.scene = scene if scene is not None else SceneConfig()
+        self.moving_object = bool(moving_object)
 
     def __getitem__(self, index: int) -> dict[str, Tensor]:
         index = self._check_index(index)
@@ -141,7 +156,38 @@ class PanningHDRVideoDataset(_SeededDataset):
             outside = ((target[0] < 0) | (target[0] > w - 1) | (target[1] < 0)
                        | (target[1] > h - 1))
             occ_ref_to[i, 0] = outside.float()
+        if self.moving_object:
+            hdr_frames, flow_ref_to, flow_to_ref, occ_ref_to = self._with_object(
+                2 * seed + 3, hdr_frames, flow_ref_to, flow_to_ref, occ_ref_to, abs(pan))
         evs, oracle_ev = self._pattern(index, generator, self.ev_jitter, n)
         camera = random_camera(generator)
         return make_sample(hdr_frames, evs, oracle_ev, camera, generator,
                            (flow_ref_to, flow_to_ref, occ_ref_to))
+
+    def _with_object(self, seed: int, hdr_frames: Tensor, flow_ref_to: Tensor,
+                     flow_to_ref: Tensor, occ_ref_to: Tensor, speed: float
+                     ) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+        """The frames with one object of a one-layer clip (seed ``seed``, moving about
+        ``speed`` px per frame) pasted over them, and the window's flows and occlusions with
+        it: the object's own where it is, the scene's elsewhere, occluded where it covers the
+        scene's match."""
+        n, _, h, w = hdr_frames.shape
+        c = n // 2
+        config = replace(self.scene, height=h, width=w, num_layers=(1, 1),
+                         motion=max(float(speed), 0.5), layer_radius=OBJECT_RADIUS,
+                         edge_width=OBJECT_EDGE)
+        clip = generate_clip(n, seed=seed, config=config)
+        on = clip.labels >= 1  # [N, H, W] the object's pixels
+        frames = torch.where(on[:, None], clip.hdr, hdr_frames)
+        flow_ref_to, flow_to_ref, occ_ref_to = flow_ref_to.clone(), flow_to_ref.clone(), occ_ref_to.clone()
+        for i in range(n):
+            if i == c:
+                continue
+            own, own_occ = clip.flow_occlusion(c, i)
+            # the scene's match of a reference pixel that the object covers in frame i
+            covered = backward_warp(on[i][None, None].float(), flow_ref_to[i][None])[0] > 0.5
+            occ_ref_to[i] = torch.where(on[c], own_occ,
+                                        torch.maximum(occ_ref_to[i], covered.float()))
+            flow_ref_to[i] = torch.where(on[c], own, flow_ref_to[i])
+            flow_to_ref[i] = torch.where(on[i], clip.flow(i, c), flow_to_ref[i])
+        return frames, flow_ref_to, flow_to_ref, occ_ref_to
