@@ -58,6 +58,23 @@ def test_fit_recovers_an_affine_motion_despite_outliers_and_masked_pixels() -> N
     assert float((motion_field(plain, size) - motion_field(AFFINE, size)).abs().max()) > 0.5
 
 
+def test_fit_keeps_to_the_camera_when_a_large_object_moves_far_on_its_own() -> None:
+    # a turning camera, and an object over 40 % of the samples moving 30 px the other way: a
+    # least-squares start lands between the two and the reweighting settles on the object
+    size = (64, 96)
+    hom = _turning_camera(0.08)
+    camera = motion_field(hom, size)
+    flow = camera.clone()
+    flow[..., :, :38] += torch.tensor([-30.0, 4.0]).view(1, 2, 1, 1)
+    got = fit_homography(flow[..., ::2, ::2], torch.ones(1, 1, 32, 48), step=2)
+    off = lambda m: float((motion_field(m, size) - camera)[..., 8:-8, 50:-8]  # noqa: E731
+                          .norm(dim=1).mean())
+    assert off(got) < 0.5  # (its projective terms lost to the object's samples: affine)
+    with pytest.MonkeyPatch.context() as mp:  # the least-squares start
+        mp.setattr("hdrnet.models.global_motion.FIT_START_SCALE", float("inf"))
+        assert off(fit_homography(flow[..., ::2, ::2], torch.ones(1, 1, 32, 48), step=2)) > 3.0
+
+
 def test_fit_recovers_a_turning_camera_that_no_affine_motion_explains() -> None:
     size = (64, 96)
     hom = _turning_camera()

@@ -70,6 +70,11 @@ FIT_STEP = 4
 #: moving objects fall out of it)
 FIT_ROUNDS = 5
 FIT_SCALE = 1.0
+#: the first round weighs each sample by its distance from the median flow, with this many
+#: times the Cauchy scale (a pan with one object moving on its own, 384×256, 8 scenes: an
+#: adjacent frame's fit followed the object, 6-23 px off the pan, in 3 of them from a
+#: least-squares start, in 1 (4 px) from this one)
+FIT_START_SCALE = 4.0
 #: the projective terms of a homography are kept only where its robust cost is below this
 #: fraction of the affine fit's (:func:`fit_homography`)
 PROJECTIVE_GAIN = 0.7
@@ -106,7 +111,8 @@ def fit_homography(flow: Tensor, weight: Tensor, step: int = 1,
                    scale: float = FIT_SCALE) -> Tensor:
     """Homographies (B, 3, 3) H with p + flow(p) ~ H [p, 1] in pixel coordinates, fitted by
     reweighted least squares (the linear DLT equations in normalised coordinates, Cauchy
-    weights of the geometric residual) to samples of a flow. An affine motion is the special
+    weights of the geometric residual, the first round's of the distance from the samples'
+    median flow) to samples of a flow. An affine motion is the special
     case with last row [0, 0, 1]; a camera that turns about its centre moves the image by a
     homography, which an affine fit misses by about a tenth of the motion at a 60° field of
     view. Where the samples are too few, or the fit would fold the frame (its denominator
@@ -135,11 +141,20 @@ def fit_homography(flow: Tensor, weight: Tensor, step: int = 1,
         rows_u = torch.stack([xb, yb, one, zero, zero, zero, -xb * un, -yb * un], -1)
         rows_v = torch.stack([zero, zero, zero, xb, yb, one, -xb * vn, -yb * vn], -1)
         ok = w0.sum(1) >= FIT_MIN_WEIGHT
+        # the first round's weights: Cauchy weights of each sample's distance from the
+        # samples' median flow. A least-squares start is pulled toward an object that moves
+        # on its own, and the reweighting can then settle on the object
+        fx, fy = f[:, 0].flatten(1), f[:, 1].flatten(1)
+        counted = w0 > 0
+        mx = torch.where(counted, fx, torch.nan).nanmedian(1, keepdim=True).values
+        my = torch.where(counted, fy, torch.nan).nanmedian(1, keepdim=True).values
+        spread = torch.hypot(fx - mx, fy - my).nan_to_num(0.0)
+        start = w0 / (1.0 + (spread / (FIT_START_SCALE * scale)) ** 2)
 
         def irls(params: int) -> tuple[Tensor, Tensor]:
             """The fit with the first ``params`` unknowns (6: affine), and its robust cost."""
             ru, rv = rows_u[..., :params], rows_v[..., :params]
-            wt, eye = w0, torch.eye(params, **kw)
+            wt, eye = start, torch.eye(params, **kw)
             for _ in range(FIT_ROUNDS):
                 wu, wv = ru * wt[..., None], rv * wt[..., None]
                 lhs = wu.transpose(1, 2) @ ru + wv.transpose(1, 2) @ rv + 1e-9 * eye
