@@ -12,14 +12,16 @@ from torch import Tensor
 from hdrnet.models.alignment import align_homography, best_start
 from hdrnet.models.global_motion import (
     TRUST_MIN,
-    constant_velocity,
     fill_global_motion,
     fit_homography,
     fit_motions,
+    motion_trust,
+)
+from hdrnet.models.homography import (
+    constant_velocity,
     inverse_homography,
     largest_displacement,
     motion_field,
-    motion_trust,
     shift_homography,
 )
 from hdrnet.models.inputs import Ablation, Flows, Frames

@@ -48,16 +48,22 @@ import torch.nn.functional as F
 from torch import Tensor
 
 from hdrnet.models.alignment import align_homography, best_start
+from hdrnet.models.homography import (
+    _at_least_float32,
+    _on_grid,
+    constant_velocity,
+    inverse_homography,
+    motion_field,
+)
 from hdrnet.models.hypotheses import box_difference, select_flows
 from hdrnet.models.occlusion import out_of_frame
 from hdrnet.models.unseen import downsampled, grid_size, unseen_mask
 from hdrnet.models.warp import backward_warp, resize_flow
 from hdrnet.photometry import CANONICAL
 
-__all__ = ["fit_homography", "fit_motions", "constant_velocity", "window_motions", "motion_field",
-           "inverse_homography", "shift_homography", "largest_displacement",
-           "with_global_candidate", "motion_trust", "fill_global_motion", "FIT_CLIPPED_MAX",
-           "MARGIN", "AGREE_MAX", "TRUST_MIN"]
+__all__ = ["fit_homography", "fit_motions", "window_motions", "with_global_candidate",
+           "motion_trust", "fill_global_motion", "FIT_CLIPPED_MAX", "MARGIN", "AGREE_MAX",
+           "TRUST_MIN"]
 
 #: the fit reads pixels whose :func:`~hdrnet.models.unseen.unseen_mask` is below this (well
 #: exposed, away from the clipped regions' blurred rims)
@@ -71,9 +77,9 @@ FIT_STEP = 4
 FIT_ROUNDS = 5
 FIT_SCALE = 1.0
 #: the first round weighs each sample by its distance from the median flow, with this many
-#: times the Cauchy scale (a pan with one object moving on its own, 384×256, 8 scenes: an
-#: adjacent frame's fit followed the object, 6-23 px off the pan, in 3 of them from a
-#: least-squares start, in 1 (4 px) from this one)
+#: times the Cauchy scale (3 exposures, a fast pan with one object moving on its own,
+#: 384×256, 8 scenes: a fit followed the object, 6-23 px off the pan, in 3 of them from a
+#: least-squares start, in 1 (3-11 px) from this one)
 FIT_START_SCALE = 4.0
 #: the projective terms of a homography are kept only where its robust cost is below this
 #: fraction of the affine fit's (:func:`fit_homography`)
@@ -247,39 +253,6 @@ def fit_motions(ref: Tensor, ref_to: list[Tensor], grid: int = 1,
         return torch.stack(homs, 1)
 
 
-def constant_velocity(homs: list[Tensor], offsets: list[int], i: int) -> list[Tensor]:
-    """The motions (B, 3, 3) that the frames adjacent to the reference predict for frame
-    ``i``, ``offsets[i]`` = d frames away, if the camera keeps its velocity: H_s^|d| from the
-    adjacent frame on the same side (s = sign d) and H_-s^-|d| from the one on the other. A
-    camera turning at a constant rate moves the image by exactly these (the rotations
-    compose); ``homs`` and ``offsets`` as for :func:`fit_motions`."""
-    d = offsets[i]
-    step = 1 if d > 0 else -1
-    out = []
-    for j, off in enumerate(offsets):
-        if off == step:
-            out.append(_matrix_op(lambda m: torch.linalg.matrix_power(m, abs(d)), homs[j]))
-        elif off == -step:
-            out.append(_matrix_op(lambda m: torch.linalg.matrix_power(torch.linalg.inv(m), abs(d)),
-                                  homs[j]))
-    return out
-
-
-def _grid_to_frame(grid: int, device: torch.device) -> Tensor:
-    """(3, 3) float64: a flow-grid pixel x is the frame's grid * x + (grid - 1) / 2."""
-    return torch.tensor([[grid, 0.0, (grid - 1) / 2], [0.0, grid, (grid - 1) / 2],
-                         [0.0, 0.0, 1.0]], dtype=torch.float64, device=device)
-
-
-def _on_grid(hom: Tensor, grid: int, inverse: bool = False) -> Tensor:
-    """Homographies (..., 3, 3) of the frame's pixels in the flow grid's pixels (``inverse``:
-    of the grid's in the frame's)."""
-    to_frame = _grid_to_frame(grid, hom.device)
-    if inverse:
-        return _matrix_op(lambda m: to_frame @ m @ torch.linalg.inv(to_frame), hom)
-    return _matrix_op(lambda m: torch.linalg.inv(to_frame) @ m @ to_frame, hom)
-
-
 def window_motions(lin: list[Tensor], ev: Tensor, ref_to: list[Tensor], grid: int,
                    groups: tuple[list[int], list[int]]) -> tuple[Tensor, Tensor]:
     """A window's homographies (B, N, 3, 3), fitted to the reference's flows over the whole
@@ -309,63 +282,6 @@ def window_motions(lin: list[Tensor], ev: Tensor, ref_to: list[Tensor], grid: in
 def _luma_code(lin: Tensor) -> Tensor:
     """(B, 1, h, w): the canonical code of the mean of linear values over channels."""
     return CANONICAL.forward(lin.mean(1, keepdim=True).clamp(0.0, 1.0)).float()
-
-
-def _at_least_float32(dtype: torch.dtype) -> torch.dtype:
-    """Pixel coordinates need float32: a half-precision 1919 is off by a pixel."""
-    return torch.promote_types(dtype, torch.float32)
-
-
-def motion_field(hom: Tensor, size: tuple[int, int]) -> Tensor:
-    """The flow (B, 2, H, W) of homographies (B, 3, 3) over a frame of ``size``: numerators
-    and denominator each an outer sum of a row and a column (at least float32)."""
-    h, w = size
-    hom = hom.to(_at_least_float32(hom.dtype))
-    xs = torch.arange(w, dtype=hom.dtype, device=hom.device)
-    ys = torch.arange(h, dtype=hom.dtype, device=hom.device)
-    rows = hom[..., 0, None] * xs  # [B, 3, W]
-    cols = hom[..., 1, None] * ys + hom[..., 2, None]  # [B, 3, H]
-    mapped = rows[..., None, :] + cols[..., :, None]  # [B, 3, H, W]
-    return torch.stack([mapped[:, 0] / mapped[:, 2] - xs, mapped[:, 1] / mapped[:, 2] - ys[:, None]],
-                       1)
-
-
-def _matrix_op(fn, *mats: Tensor) -> Tensor:
-    """``fn`` of 3x3 matrices in float64 outside autocast, back in at least float32."""
-    with torch.autocast(mats[0].device.type, enabled=False):
-        out = fn(*(m.double() for m in mats))
-    return (out / out[..., 2:, 2:]).to(_at_least_float32(mats[0].dtype))
-
-
-def inverse_homography(hom: Tensor) -> Tensor:
-    """Homographies (..., 3, 3) whose field is the backward flow of ``hom``'s: at q, the p - q
-    with H [p, 1] ~ [q, 1]."""
-    return _matrix_op(torch.linalg.inv, hom)
-
-
-def shift_homography(hom: Tensor, x0: int, y0: int) -> Tensor:
-    """Homographies (..., 3, 3) in the coordinates of a crop whose origin is (x0, y0)."""
-    def shifted(m: Tensor) -> Tensor:
-        to_frame = torch.eye(3, dtype=m.dtype, device=m.device)
-        to_frame[0, 2], to_frame[1, 2] = float(x0), float(y0)
-        to_crop = torch.eye(3, dtype=m.dtype, device=m.device)
-        to_crop[0, 2], to_crop[1, 2] = -float(x0), -float(y0)
-        return to_crop @ m @ to_frame
-    return _matrix_op(shifted, hom)
-
-
-def largest_displacement(hom: Tensor, box: tuple[int, int, int, int]) -> float:
-    """The largest flow component of homographies (..., 3, 3) over the pixels of ``box``
-    (y0, y1, x0, x1), from a 5x5 lattice over it (the fits are mild: no fold in the frame)."""
-    y0, y1, x0, x1 = box
-    m = hom.to(_at_least_float32(hom.dtype)).reshape(-1, 3, 3)
-    ys = torch.linspace(y0, y1 - 1, 5, dtype=m.dtype, device=m.device)
-    xs = torch.linspace(x0, x1 - 1, 5, dtype=m.dtype, device=m.device)
-    yy, xx = torch.meshgrid(ys, xs, indexing="ij")
-    p = torch.stack([xx.flatten(), yy.flatten(), torch.ones_like(xx).flatten()])  # [3, 25]
-    q = (m[..., None] * p[None, None]).sum(2)  # [B', 3, 25], elementwise (no matmul)
-    flow = torch.stack([q[:, 0] / q[:, 2] - p[0], q[:, 1] / q[:, 2] - p[1]])
-    return float(flow.abs().amax())
 
 
 def with_global_candidate(imgs: Tensor, flow: Tensor) -> Tensor:

@@ -156,7 +156,7 @@ class Flows:
             if between is not None:
                 between = between[..., y0:y1, x0:x1]
             if motion is not None:
-                from hdrnet.models.global_motion import shift_homography
+                from hdrnet.models.homography import shift_homography
 
                 motion = shift_homography(motion, x0, y0)
         return Flows(stack_window(self.ref_to, box), stack_window(self.to_ref, box), between,

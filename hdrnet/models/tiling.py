@@ -137,7 +137,7 @@ def reconstruct_tiled(net: HDRNet, frames: Frames, flows: Flows, tile: int | Non
         # where the warps of this region read: its largest displacement, both axes
         reach = max(float(f[..., cy0:cy1, cx0:cx1].abs().amax()) for f in flows.fields())
         if flows.motion is not None:  # the global motion hypothesis's fields too
-            from hdrnet.models.global_motion import largest_displacement
+            from hdrnet.models.homography import largest_displacement
 
             reach = max(reach, largest_displacement(flows.motion, (cy0, cy1, cx0, cx1)))
         reach = max(math.ceil(reach) + WARP_SUPPORT, 0)
