@@ -40,3 +40,26 @@ def test_bad_csv_is_one_line(tmp_path: Path, capsys) -> None:  # noqa: ANN001
         f"hdrnet plot: error: {path}: not a Lightning CSVLogger metrics.csv (no 'step' column)")
     assert not (tmp_path / "o.png").exists()
     assert main([str(tmp_path / "missing.csv")]) == 2
+
+
+def test_overlaid_runs_are_named_in_a_legend(tmp_path: Path, capsys) -> None:  # noqa: ANN001
+    from hdrnet.cli.plot import LEGEND_H, run_label
+
+    paths = []
+    for name in ("matched", "cnn_only"):
+        (tmp_path / name / "version_0").mkdir(parents=True)
+        paths.append(tmp_path / name / "version_0" / "metrics.csv")
+        paths[-1].write_text(CSV)
+    assert run_label(paths[0]) == "matched/version_0"
+    assert run_label(tmp_path / "docs" / "run" / "metrics.csv") == "run"
+    one, two = tmp_path / "one.png", tmp_path / "two.png"
+    assert main([str(paths[0]), "--output", str(one)]) == 0
+    assert main([*map(str, paths), "--output", str(two)]) == 0
+    a, b = cv2.imread(str(one)), cv2.imread(str(two))
+    assert b.shape[0] == a.shape[0] + LEGEND_H and b.shape[1] == a.shape[1]
+    band = b[:LEGEND_H]
+    # both runs' colours are in the band (BGR: the first blue-ish, the second orange-ish)
+    assert bool(((band[..., 0] > 150) & (band[..., 2] < 80)).any())
+    assert bool(((band[..., 2] > 180) & (band[..., 0] < 80)).any())
+    assert main([*map(str, paths), "--labels", "a", "--output", str(tmp_path / "x.png")]) == 2
+    assert capsys.readouterr().err.strip().endswith("1 labels for 2 CSV files")

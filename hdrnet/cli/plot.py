@@ -3,7 +3,8 @@
 Draws one panel per metric (by default the validation PSNR-T, PSNR-L, flow EPE and the training
 loss, smoothed) against the step, from the CSVLogger's ``metrics.csv``, with OpenCV (no
 plotting package needed). Several CSV files overlay, one colour each (e.g. a run and its
-resumed continuation, or two runs to compare).
+resumed continuation, or two runs to compare), named in a legend above the panels: each
+run's folder (``name/version_n`` for a CSVLogger's), or ``--labels``.
 """
 
 from __future__ import annotations
@@ -17,11 +18,13 @@ import numpy as np
 
 from hdrnet.cli.parsing import CommandParser
 
-__all__ = ["main", "read_metrics", "draw_curves"]
+__all__ = ["main", "read_metrics", "draw_curves", "run_label"]
 
 DEFAULT_KEYS = ("val/psnr_t", "val/psnr_l", "val/epe", "train/loss")
 #: panel size in pixels and the margin around its plot area
 PANEL_W, PANEL_H, MARGIN = 420, 280, 48
+#: height of the legend band (drawn when several CSV files overlay)
+LEGEND_H = 28
 #: BGR colours of successive CSV files
 COLOURS = ((200, 90, 30), (40, 120, 230), (60, 170, 60), (160, 60, 160))
 #: training curves are noisy per step: a centred moving mean over this many logged points
@@ -116,13 +119,46 @@ def _panel(key: str, series: list[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
     return img
 
 
-def draw_curves(paths: list[Path], keys: tuple[str, ...] = DEFAULT_KEYS) -> np.ndarray:
-    """A (H, W, 3) uint8 BGR image: one panel per key, panels in rows of two."""
+def run_label(path: Path) -> str:
+    """A run's name from its metrics.csv path: the folder, with the run's name before a
+    CSVLogger's ``version_n`` (``runs/finetune_2exp/version_0/metrics.csv`` ->
+    ``finetune_2exp/version_0``)."""
+    folder = path.resolve().parent
+    if folder.name.startswith("version_"):
+        return f"{folder.parent.name}/{folder.name}"
+    return folder.name
+
+
+def _legend(labels: list[str], width: int) -> np.ndarray:
+    """A white band with a colour swatch and a label per run, in the curves' colours."""
+    import cv2
+
+    font, scale = cv2.FONT_HERSHEY_SIMPLEX, 0.45
+    band = np.full((LEGEND_H, width, 3), 255, np.uint8)
+    x = MARGIN
+    for j, label in enumerate(labels):
+        colour = COLOURS[j % len(COLOURS)]
+        cv2.line(band, (x, LEGEND_H // 2), (x + 24, LEGEND_H // 2), colour, 3, cv2.LINE_AA)
+        cv2.putText(band, label, (x + 30, LEGEND_H // 2 + 5), font, scale, (0, 0, 0), 1,
+                    cv2.LINE_AA)
+        x += 30 + cv2.getTextSize(label, font, scale, 1)[0][0] + 24
+    return band
+
+
+def draw_curves(paths: list[Path], keys: tuple[str, ...] = DEFAULT_KEYS,
+                labels: list[str] | None = None) -> np.ndarray:
+    """A (H, W, 3) uint8 BGR image: one panel per key, panels in rows of two; above them a
+    legend naming each CSV's colour (``labels``, default :func:`run_label`) when there are
+    several."""
     data = [read_metrics(p) for p in paths]
+    if labels is not None and len(labels) != len(paths):
+        raise ValueError(f"{len(labels)} labels for {len(paths)} CSV files")
     panels = [_panel(k, [d.get(k, (np.zeros(0), np.zeros(0))) for d in data]) for k in keys]
     if len(panels) % 2:
         panels.append(np.full_like(panels[0], 255))
     rows = [np.concatenate(panels[i:i + 2], 1) for i in range(0, len(panels), 2)]
+    if len(paths) > 1:
+        rows.insert(0, _legend(labels or [run_label(p) for p in paths], rows[0].shape[1]))
     return np.concatenate(rows, 0)
 
 
@@ -135,12 +171,17 @@ def main(argv: list[str] | None = None) -> int:
     # dest: a jsonargparse Namespace has a keys() method
     p.add_argument("--keys", dest="panel_keys", metavar="KEYS", default=",".join(DEFAULT_KEYS),
                    help="comma-separated metric columns, one panel each")
+    p.add_argument("--labels", default=None,
+                   help="comma-separated names of the CSV files in the legend (default: each "
+                        "run's folder)")
     args = p.parse_args(argv)
     from hdrnet.io.errors import atomic_path
 
     csvs = [Path(c) for c in args.csv]
     try:
-        img = draw_curves(csvs, tuple(k.strip() for k in args.panel_keys.split(",") if k.strip()))
+        labels = [v.strip() for v in args.labels.split(",")] if args.labels else None
+        img = draw_curves(csvs, tuple(k.strip() for k in args.panel_keys.split(",") if k.strip()),
+                          labels)
         out = Path(args.output) if args.output else csvs[0].with_name("curves.png")
         import cv2
 
