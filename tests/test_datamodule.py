@@ -361,6 +361,14 @@ def test_datamodule_mixes_in_panning_samples():
     plain = HDRVideoDataModule(crop_size=32, train_samples=4, num_workers=0)
     plain.setup("fit")
     assert not isinstance(plain.train_set, torch.utils.data.ConcatDataset)
+    # the same pans with an object moving on its own: the same scenes, the object pasted over
+    moving = HDRVideoDataModule(crop_size=64, train_samples=8, batch_size=8, num_workers=0,
+                                max_motion=32.0, pan_fraction=0.25, pan_object=True)
+    moving.setup("fit")
+    with_object = moving.train_set.datasets[1]
+    assert with_object.moving_object and not pans.moving_object
+    differs = (with_object[0]["hdr"] - pans[0]["hdr"]).abs().amax(0) > 1e-6
+    assert 0.0 < float(differs.float().mean()) < 0.5
 
 
 @pytest.mark.parametrize("kwargs, message", [

@@ -63,6 +63,8 @@ class HDRVideoDataModule(L.LightningDataModule):
             frame moves by a homography, as in real panning shots), turning at 0 to
             ``max_motion`` (or the ``motion`` preset) pixels per frame at 256², scaled to the
             crop; validation and test stay as they are.
+        pan_object: those pans carry one object that moves on its own across the scene
+            (``PanningHDRVideoDataset(moving_object=True)``, the benchmark's ``pan_object``).
 
     Example:
         >>> dm = HDRVideoDataModule(crop_size=64, train_samples=4, batch_size=2, num_workers=0)
@@ -88,6 +90,7 @@ class HDRVideoDataModule(L.LightningDataModule):
         max_motion: float | None = None,
         photo_probability: float = 0.0,
         pan_fraction: float = 0.0,
+        pan_object: bool = False,
     ) -> None:
         super().__init__()
         try:
@@ -136,6 +139,7 @@ class HDRVideoDataModule(L.LightningDataModule):
         if not 0.0 <= pan_fraction <= 1.0:
             raise ValueError(f"pan_fraction must be in [0, 1], got {pan_fraction}")
         self.pan_fraction = float(pan_fraction)
+        self.pan_object = bool(pan_object)
         self.train_set: Dataset | None = None
         self.val_set: Dataset | None = None
         self.test_set: Dataset | None = None
@@ -180,7 +184,8 @@ class HDRVideoDataModule(L.LightningDataModule):
         scaled = min(reach * self.crop_size / MOTION_REFERENCE_SIZE, self.crop_size / 4)
         pans = PanningHDRVideoDataset(
             n_pan, self.crop_size, self.exposures, seed=self.split_seed("train") + PAN_SEED_OFFSET,
-            scene=self.scene, pan_range=(0.0, scaled), ev_jitter=self.ev_jitter)
+            scene=self.scene, pan_range=(0.0, scaled), ev_jitter=self.ev_jitter,
+            moving_object=self.pan_object)
         if n_pan == num_samples:
             return pans
         return ConcatDataset([self._synthetic("train", num_samples - n_pan), pans])
