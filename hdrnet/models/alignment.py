@@ -45,8 +45,7 @@ def align_homography(src: Tensor, dst: Tensor, hom: Tensor, weight: Tensor,
         b, _, h, w = src.shape
         kw = {"dtype": torch.float64, "device": src.device}
         # grid_sample's normalised coordinates (align_corners=False), the same at every level
-        norm = torch.tensor([[2.0 / w, 0.0, 1.0 / w - 1.0], [0.0, 2.0 / h, 1.0 / h - 1.0],
-                             [0.0, 0.0, 1.0]], **kw)
+        norm = _normalising(h, w, src.device)
         start = norm @ hom.double() @ torch.linalg.inv(norm)
         start = start / start[:, 2:, 2:]
         pyramid = [(src.float(), dst.float(), weight.float())]
@@ -91,9 +90,7 @@ def best_start(src: Tensor, dst: Tensor, candidates: list[Tensor], weight: Tenso
     by the fraction ``margin``. The images as for :func:`align_homography`."""
     with torch.no_grad(), torch.autocast(src.device.type, enabled=False):
         _, _, h, w = src.shape
-        kw = {"dtype": torch.float64, "device": src.device}
-        norm = torch.tensor([[2.0 / w, 0.0, 1.0 / w - 1.0], [0.0, 2.0 / h, 1.0 / h - 1.0],
-                             [0.0, 0.0, 1.0]], **kw)
+        norm = _normalising(h, w, src.device)
         s, d = src.float(), dst.float()
         residuals, counted = [], weight.float().flatten(1).double()
         for hom in candidates:
@@ -108,6 +105,13 @@ def best_start(src: Tensor, dst: Tensor, candidates: list[Tensor], weight: Tenso
         pick = costs.argmin(1)  # ties: the first
         stacked = torch.stack([c.to(candidates[0].dtype) for c in candidates], 1)
         return stacked[torch.arange(stacked.shape[0], device=src.device), pick]
+
+
+def _normalising(h: int, w: int, device: torch.device) -> Tensor:
+    """(3, 3) float64: pixel coordinates of an (h, w) image -> grid_sample's normalised ones
+    (align_corners=False), the same at every pyramid level."""
+    return torch.tensor([[2.0 / w, 0.0, 1.0 / w - 1.0], [0.0, 2.0 / h, 1.0 / h - 1.0],
+                         [0.0, 0.0, 1.0]], dtype=torch.float64, device=device)
 
 
 def _photometric(hn: Tensor, src: Tensor, stack: Tensor) -> tuple[Tensor, Tensor, Tensor | None]:
