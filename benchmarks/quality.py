@@ -141,6 +141,23 @@ def run_method(net: HDRNet, sample: dict, method: str, scales: Scales = Scales()
     return out["hdr"][0], out["flow_ref_to"][0, c - 1]
 
 
+#: the pans' turn rates: each window draws its rate uniformly within this share of the motion
+#: preset, and turns left or right. The preset itself is a whole number of pixels at 384x256
+#: (6 and 40 px per frame at the centre), which made every neighbour a pixel-shifted copy of
+#: the scene near the centre: the true flow warped it without interpolating and kept all its
+#: noise, where a flow a fraction of a pixel off averages the noise away. Real pans move by
+#: fractions of a pixel, either way.
+PAN_SPREAD = 0.1
+
+
+def pan_rates(hw: tuple[int, int], motion: str) -> tuple[float, float]:
+    """The (lo, hi) turn rates of the benchmark's pans at frame size ``hw`` (H, W), in pixels
+    per frame at the frame centre: the motion preset, +-:data:`PAN_SPREAD` of it."""
+    from hdrnet.data.synthetic import SceneConfig
+
+    pan = SceneConfig(height=hw[0], width=hw[1], motion=motion).motion_px()
+    return pan * (1 - PAN_SPREAD), pan * (1 + PAN_SPREAD)
+
 #: named frame sizes (H, W)
 NAMED_SIZES = {"720p": (720, 1280), "1080p": (1080, 1920), "2160p": (2160, 3840)}
 
@@ -196,9 +213,9 @@ def evaluate(args: argparse.Namespace) -> list[dict]:
         phases = range(k) if args.paired else [None]
         seed = BENCH_SEED + 1000 * k + (0 if motion == "slow" else 500)
         if args.content in ("pan", "pan_object"):  # a turning camera over a wide scene
-            pan = SceneConfig(height=hw[0], width=hw[1], motion=motion).motion_px()
             sets = [PanningHDRVideoDataset(args.samples, hw, tuple(patterns[k]), seed + 100,
-                                           pan=pan, scene=SceneConfig(photo_probability=args.photos),
+                                           pan_range=pan_rates(hw, motion),
+                                           scene=SceneConfig(photo_probability=args.photos),
                                            phase=phase, moving_object=args.content == "pan_object")
                     for phase in phases]
         else:
@@ -333,8 +350,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--motions", default="slow,fast")
     p.add_argument("--content", default="layers", choices=("layers", "pan", "pan_object"),
                    help="layers: the procedural clips (moving layers, a camera that moves in its "
-                        "image plane); pan: a camera turning over a wide static scene (the "
-                        "motion preset is its image motion at the frame centre); pan_object: "
+                        "image plane); pan: a camera turning over a wide static scene (its "
+                        "image motion at the frame centre within 10 %% of the motion preset, "
+                        "either way); pan_object: "
                         "the same with one object moving on its own across it")
     p.add_argument("--methods", default=None,
                    help="comma-separated subset of the rows (e.g. hdrnet,no_unseen_fill,dis)")

@@ -89,3 +89,25 @@ def test_search_from_truth_runs_and_its_true_flows_reach_the_network():
             if "end-point error" in line}
     assert set(rows) == {"cnn", "true_start", "true_flow"}
     assert rows["true_flow"] < 0.3 < rows["cnn"]
+
+
+def test_the_quality_benchmarks_pans_turn_by_fractions_of_a_pixel_either_way():
+    """At 384x256 the motion presets are whole pixels (6 and 40 per frame): the benchmark's
+    pans draw their rates around them, so the neighbours are never pixel-shifted copies."""
+    import importlib.util
+
+    from hdrnet.data.datasets import PanningHDRVideoDataset
+    from hdrnet.data.synthetic import SceneConfig
+
+    spec = importlib.util.spec_from_file_location("quality", ROOT / "benchmarks" / "quality.py")
+    quality = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(quality)
+    lo, hi = quality.pan_rates((256, 384), "slow")
+    assert lo < 6.0 < hi and hi - lo == pytest.approx(1.2)
+    ds = PanningHDRVideoDataset(4, (256, 384), (-2.0, 1.0), quality.BENCH_SEED, pan_range=(lo, hi),
+                                scene=SceneConfig(photo_probability=0.0))
+    # frame c-1's flow onto the reference beside the centre: the pan's rate (either sign)
+    rates = [float(ds[i]["flow_to_ref"][0, 0, 128, 191]) for i in range(len(ds))]
+    assert all(lo - 0.05 < abs(r) < hi + 0.05 for r in rates)
+    assert any(r > 0 for r in rates) and any(r < 0 for r in rates)
+    assert all(abs(abs(r) - round(abs(r))) > 0.02 for r in rates)
