@@ -235,6 +235,29 @@ def test_where_one_neighbour_sees_a_clipped_pixel_only_trusted_fits_fill_it() ->
                               inverse_homography(wrong))) < TRUST_MIN
 
 
+def test_a_right_fit_earns_trust_where_the_own_flows_are_nearly_right_too() -> None:
+    # noisy dark neighbours, and own flows a fraction of a pixel off in the clipped block, as
+    # the search leaves them: the neighbours agree about as well with either pair there, so
+    # without the tolerance the noise decides each pixel and the right fit earns no trust
+    lin, flow_a, flow_b, clipped = _scene()
+    g = torch.Generator().manual_seed(3)
+    lin = lin.clone()
+    for i in (0, 2):
+        lin[:, i] = (lin[:, i] + 0.002 * torch.randn(lin[:, i].shape, generator=g)).clamp_min(0)
+    own = [f.clone() for f in (flow_a, flow_b, -flow_a, -flow_b)]
+    for f, dx in zip(own, (0.3, 0.3, -0.3, -0.3)):
+        f[:, 0, clipped[0], clipped[1]] += dx
+    motion = torch.eye(3).repeat(1, 2, 1, 1)  # [1, 2, 3, 3]: the true translations
+    motion[0, 0, 0, 2], motion[0, 1, 0, 2] = float(flow_a[0, 0, 0, 0]), float(flow_b[0, 0, 0, 0])
+    torch.testing.assert_close(motion_field(motion[:, 0], (64, 96)), flow_a, atol=1e-4, rtol=0)
+    trust = motion_trust(lin[:, 1], lin[:, 0], lin[:, 2], own[:2], motion[:, 0], motion[:, 1])
+    assert float(trust) >= TRUST_MIN
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr("hdrnet.models.global_motion.TRUST_TOLERANCE", 0.0)
+        assert float(motion_trust(lin[:, 1], lin[:, 0], lin[:, 2], own[:2], motion[:, 0],
+                                  motion[:, 1])) < TRUST_MIN
+
+
 def test_the_fits_refined_on_the_images_mend_a_fit_to_a_wrong_flow() -> None:
     lin, flow_a, flow_b, clipped = _scene()
     own = list(_own_flows(flow_a, flow_b, clipped))

@@ -27,7 +27,8 @@ Where exactly one of the two warps leaves the frame (the band a panning camera b
 takes out of view), only one neighbour sees the pixel and nothing can test the fit there. The
 fit fills that band too, from the neighbour that sees it, where the fits have earned trust:
 where both neighbours see the clipped pixels, they agree with the fits at least as well as
-with the own flows at :data:`TRUST_MIN` of them or more (:func:`motion_trust`, over the whole
+with the own flows (within a tolerance for the noise) at :data:`TRUST_MIN` of them or more
+(:func:`motion_trust`, over the whole
 frame, before any tiling). Where one of the two neighbours is two frames away (every missing
 exposure of a 3-exposure cycle), its flow spans twice the motion, and on scenes whose objects
 move on their own the agreement test alone lets wrong fits in; there the fits fill nothing in
@@ -63,7 +64,7 @@ from hdrnet.photometry import CANONICAL
 
 __all__ = ["fit_homography", "fit_motions", "window_motions", "with_global_candidate",
            "motion_trust", "fill_global_motion", "FIT_CLIPPED_MAX", "MARGIN", "AGREE_MAX",
-           "TRUST_MIN"]
+           "TRUST_MIN", "TRUST_TOLERANCE"]
 
 #: the fit reads pixels whose :func:`~hdrnet.models.unseen.unseen_mask` is below this (well
 #: exposed, away from the clipped regions' blurred rims)
@@ -102,6 +103,16 @@ AGREE_MAX = 0.05
 #: and 0.8 gave 38.96 and 38.74 dB PSNR-L on a fast pan; without the test the layered scenes'
 #: fast rows lost 0.33 dB PSNR-T at 256²; docs/quality_history.md)
 TRUST_MIN = 0.5
+#: ... where "at least as well" allows this much (box-averaged code difference). Where the own
+#: flows are a fraction of a pixel off, as the search leaves them, the two neighbours agree
+#: about as well with either pair, and often better with the own flows: interpolating between
+#: pixels averages the neighbours' noise. So a right fit earned a trust near 0.5 or below by
+#: chance (2 exposures, fast pans with a moving object, 384×256 paired, the bright-reference
+#: frames: 0.31-0.56, with the fits 0.02-0.16 px from the true flow and the own flows
+#: 0.13-1.2 px). PSNR-L on those pans 36.67 dB without it, 37.11 with 0.002, 37.16 with
+#: 0.005, which cost the layered scenes with 3 exposures 0.2 dB PSNR-T at 256² fast (0.002:
+#: unchanged; docs/quality_history.md, "Trust within a tolerance")
+TRUST_TOLERANCE = 0.002
 #: a far frame's motion continued from the adjacent frames (:func:`constant_velocity`) must
 #: match this fraction better than its own aligned fit to replace it. The cost ratios seen
 #: (3 exposures, pan 384×256, the frames two away from a bright reference): 0.99–1.10 at 6 px
@@ -328,8 +339,9 @@ def motion_trust(ref: Tensor, lin_a: Tensor, lin_b: Tensor, own: tuple[Tensor, T
                  motion_a: Tensor, motion_b: Tensor, scale: int = 1,
                  small_images: tuple[Tensor, Tensor, Tensor] | None = None) -> Tensor:
     """(B,) the share of the reference's clipped pixels that both neighbours see where they
-    agree with the fitted pair at least as well as with the own flows, and well (the test of
-    :func:`fill_global_motion` with a margin of zero); 0 where there is no such pixel. Over the
+    agree with the fitted pair at least as well as with the own flows (within
+    :data:`TRUST_TOLERANCE`), and well (the test of :func:`fill_global_motion` with a margin
+    of minus that tolerance); 0 where there is no such pixel. Over the
     whole frame, before any tiling: :func:`fill_global_motion` fills the band only one
     neighbour sees where this is at least :data:`TRUST_MIN`.
 
@@ -349,7 +361,7 @@ def motion_trust(ref: Tensor, lin_a: Tensor, lin_b: Tensor, own: tuple[Tensor, T
             small_images or downsampled((ref, lin_a, lin_b), scale), _grid_fields(own, small),
             fits)
         seen = (clipped > 0.5) & (oof_a < 0.5) & (oof_b < 0.5)
-        ok = seen & (fit_err <= own_err) & (fit_err < AGREE_MAX)
+        ok = seen & (fit_err <= own_err + TRUST_TOLERANCE) & (fit_err < AGREE_MAX)
         return ok.flatten(1).sum(1).to(ref.dtype) / seen.flatten(1).sum(1).clamp_min(1)
 
 
