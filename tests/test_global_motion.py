@@ -252,10 +252,9 @@ def test_a_right_fit_earns_trust_where_the_own_flows_are_nearly_right_too() -> N
     torch.testing.assert_close(motion_field(motion[:, 0], (64, 96)), flow_a, atol=1e-4, rtol=0)
     trust = motion_trust(lin[:, 1], lin[:, 0], lin[:, 2], own[:2], motion[:, 0], motion[:, 1])
     assert float(trust) >= TRUST_MIN
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setattr("hdrnet.models.global_motion.TRUST_TOLERANCE", 0.0)
-        assert float(motion_trust(lin[:, 1], lin[:, 0], lin[:, 2], own[:2], motion[:, 0],
-                                  motion[:, 1])) < TRUST_MIN
+    # no tolerance (what a pair with a frame two away gets): the noise decides, and it is lost
+    assert float(motion_trust(lin[:, 1], lin[:, 0], lin[:, 2], own[:2], motion[:, 0],
+                              motion[:, 1], tolerance=0.0)) < TRUST_MIN
 
 
 def test_the_fits_refined_on_the_images_mend_a_fit_to_a_wrong_flow() -> None:

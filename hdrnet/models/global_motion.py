@@ -27,9 +27,9 @@ Where exactly one of the two warps leaves the frame (the band a panning camera b
 takes out of view), only one neighbour sees the pixel and nothing can test the fit there. The
 fit fills that band too, from the neighbour that sees it, where the fits have earned trust:
 where both neighbours see the clipped pixels, they agree with the fits at least as well as
-with the own flows (within a tolerance for the noise) at :data:`TRUST_MIN` of them or more
-(:func:`motion_trust`, over the whole
-frame, before any tiling). Where one of the two neighbours is two frames away (every missing
+with the own flows (within a tolerance for the noise, where both are adjacent frames) at
+:data:`TRUST_MIN` of them or more (:func:`motion_trust`, over the whole frame, before any
+tiling). Where one of the two neighbours is two frames away (every missing
 exposure of a 3-exposure cycle), its flow spans twice the motion, and on scenes whose objects
 move on their own the agreement test alone lets wrong fits in; there the fits fill nothing in
 a frame that has not earned that trust.
@@ -103,15 +103,17 @@ AGREE_MAX = 0.05
 #: and 0.8 gave 38.96 and 38.74 dB PSNR-L on a fast pan; without the test the layered scenes'
 #: fast rows lost 0.33 dB PSNR-T at 256²; docs/quality_history.md)
 TRUST_MIN = 0.5
-#: ... where "at least as well" allows this much (box-averaged code difference). Where the own
-#: flows are a fraction of a pixel off, as the search leaves them, the two neighbours agree
-#: about as well with either pair, and often better with the own flows: interpolating between
-#: pixels averages the neighbours' noise. So a right fit earned a trust near 0.5 or below by
-#: chance (2 exposures, fast pans with a moving object, 384×256 paired, the bright-reference
-#: frames: 0.31-0.56, with the fits 0.02-0.16 px from the true flow and the own flows
-#: 0.13-1.2 px). PSNR-L on those pans 36.67 dB without it, 37.11 with 0.002, 37.16 with
-#: 0.005, which cost the layered scenes with 3 exposures 0.2 dB PSNR-T at 256² fast (0.002:
-#: unchanged; docs/quality_history.md, "Trust within a tolerance")
+#: ... where "at least as well" allows this much (box-averaged code difference), for a pair of
+#: adjacent neighbours (every 2-exposure window). Where the own flows are a fraction of a
+#: pixel off, as the search leaves them, the two neighbours agree about as well with either
+#: pair, and often better with the own flows: interpolating between pixels averages the
+#: neighbours' noise. So a right fit earned a trust near 0.5 or below by chance (2 exposures,
+#: fast pans with a moving object, 384×256 paired, the bright-reference frames: 0.31-0.56,
+#: with the fits 0.02-0.16 px from the true flow and the own flows 0.13-1.2 px). PSNR-L on
+#: those pans 36.67 dB without it, 37.11 with 0.002, 37.16 with 0.005. A pair with a frame
+#: two away (3 exposures) gets none: its flow spans twice the motion, and the tolerance let
+#: wrong fits in on the layered scenes (0.002: 720p fast 34.43 / 32.14 -> 33.68 / 31.53 dB;
+#: docs/quality_history.md, "Trust within a tolerance")
 TRUST_TOLERANCE = 0.002
 #: a far frame's motion continued from the adjacent frames (:func:`constant_velocity`) must
 #: match this fraction better than its own aligned fit to replace it. The cost ratios seen
@@ -285,7 +287,8 @@ def window_motions(lin: list[Tensor], ev: Tensor, ref_to: list[Tensor], grid: in
                          [small[c]] + [x if i != c else None for i, x in enumerate(small)],
                          offsets=[i - c for i in range(len(lin))])
     trust = [motion_trust(lin[c], lin[i], lin[j], (ref_to[i], ref_to[j]), motion[:, i],
-                          motion[:, j], grid, (small[c], small[i], small[j]))
+                          motion[:, j], grid, (small[c], small[i], small[j]),
+                          TRUST_TOLERANCE if abs(i - c) == abs(j - c) == 1 else 0.0)
              for i, j in zip(*groups)]
     return motion, torch.stack(trust, 1)
 
@@ -337,11 +340,12 @@ def _grid_fields(flows: tuple[Tensor, ...], small: tuple[int, int]) -> tuple[Ten
 
 def motion_trust(ref: Tensor, lin_a: Tensor, lin_b: Tensor, own: tuple[Tensor, Tensor],
                  motion_a: Tensor, motion_b: Tensor, scale: int = 1,
-                 small_images: tuple[Tensor, Tensor, Tensor] | None = None) -> Tensor:
+                 small_images: tuple[Tensor, Tensor, Tensor] | None = None,
+                 tolerance: float = TRUST_TOLERANCE) -> Tensor:
     """(B,) the share of the reference's clipped pixels that both neighbours see where they
-    agree with the fitted pair at least as well as with the own flows (within
-    :data:`TRUST_TOLERANCE`), and well (the test of :func:`fill_global_motion` with a margin
-    of minus that tolerance); 0 where there is no such pixel. Over the
+    agree with the fitted pair at least as well as with the own flows (within ``tolerance``),
+    and well (the test of :func:`fill_global_motion` with a margin of minus that tolerance); 0
+    where there is no such pixel. Over the
     whole frame, before any tiling: :func:`fill_global_motion` fills the band only one
     neighbour sees where this is at least :data:`TRUST_MIN`.
 
@@ -352,6 +356,8 @@ def motion_trust(ref: Tensor, lin_a: Tensor, lin_b: Tensor, own: tuple[Tensor, T
         scale: the flow grid's pixels.
         small_images: ``ref``, ``lin_a``, ``lin_b`` already on the flow grid, if the caller
             has them.
+        tolerance: how much worse than the own flows the fits may make the neighbours agree
+            (:data:`TRUST_TOLERANCE` for adjacent neighbours, 0 for a pair with a far frame).
     """
     small = grid_size(tuple(ref.shape[-2:]), scale)
     with torch.no_grad():
@@ -361,7 +367,7 @@ def motion_trust(ref: Tensor, lin_a: Tensor, lin_b: Tensor, own: tuple[Tensor, T
             small_images or downsampled((ref, lin_a, lin_b), scale), _grid_fields(own, small),
             fits)
         seen = (clipped > 0.5) & (oof_a < 0.5) & (oof_b < 0.5)
-        ok = seen & (fit_err <= own_err + TRUST_TOLERANCE) & (fit_err < AGREE_MAX)
+        ok = seen & (fit_err <= own_err + tolerance) & (fit_err < AGREE_MAX)
         return ok.flatten(1).sum(1).to(ref.dtype) / seen.flatten(1).sum(1).clamp_min(1)
 
 
