@@ -113,7 +113,8 @@ TRUST_MIN = 0.5
 #: those pans 36.67 dB without it, 37.11 with 0.002, 37.16 with 0.005. A pair with a frame
 #: two away (3 exposures) gets none: its flow spans twice the motion, and the tolerance let
 #: wrong fits in on the layered scenes (0.002: 720p fast 34.43 / 32.14 -> 33.68 / 31.53 dB;
-#: docs/quality_history.md, "Trust within a tolerance")
+#: docs/quality_history.md, "Pans that turn by fractions of a pixel, and the fits' trust
+#: within a tolerance")
 TRUST_TOLERANCE = 0.002
 #: a far frame's motion continued from the adjacent frames (:func:`constant_velocity`) must
 #: match this fraction better than its own aligned fit to replace it. The cost ratios seen
