@@ -158,6 +158,7 @@ def pan_rates(hw: tuple[int, int], motion: str) -> tuple[float, float]:
     pan = SceneConfig(height=hw[0], width=hw[1], motion=motion).motion_px()
     return pan * (1 - PAN_SPREAD), pan * (1 + PAN_SPREAD)
 
+
 #: named frame sizes (H, W)
 NAMED_SIZES = {"720p": (720, 1280), "1080p": (1080, 1920), "2160p": (2160, 3840)}
 

@@ -29,10 +29,10 @@ fit fills that band too, from the neighbour that sees it, where the fits have ea
 where both neighbours see the clipped pixels, they agree with the fits at least as well as
 with the own flows (within a tolerance for the noise, where both are adjacent frames) at
 :data:`TRUST_MIN` of them or more (:func:`motion_trust`, over the whole frame, before any
-tiling). Where one of the two neighbours is two frames away (every missing
-exposure of a 3-exposure cycle), its flow spans twice the motion, and on scenes whose objects
-move on their own the agreement test alone lets wrong fits in; there the fits fill nothing in
-a frame that has not earned that trust.
+tiling). Where one of the two neighbours is two frames away (every missing exposure of a
+3-exposure cycle), its flow spans twice the motion, and on scenes whose objects move on their
+own the agreement test alone lets wrong fits in; there the fits fill nothing in a frame that
+has not earned that trust.
 
 The same fit serves the flow search everywhere else (:func:`with_global_candidate`): after the
 local search, each pixel of a pair's flow takes the flow's own fit where that matches
@@ -346,9 +346,9 @@ def motion_trust(ref: Tensor, lin_a: Tensor, lin_b: Tensor, own: tuple[Tensor, T
     """(B,) the share of the reference's clipped pixels that both neighbours see where they
     agree with the fitted pair at least as well as with the own flows (within ``tolerance``),
     and well (the test of :func:`fill_global_motion` with a margin of minus that tolerance); 0
-    where there is no such pixel. Over the
-    whole frame, before any tiling: :func:`fill_global_motion` fills the band only one
-    neighbour sees where this is at least :data:`TRUST_MIN`.
+    where there is no such pixel. Over the whole frame, before any tiling:
+    :func:`fill_global_motion` fills the band only one neighbour sees where this is at least
+    :data:`TRUST_MIN`.
 
     Args:
         ref, lin_a, lin_b: (B, 3, H, W) linear values of the reference and the two neighbours.
