@@ -6,6 +6,7 @@
     python benchmarks/quality.py --paired        # each scene with every exposure as reference
     python benchmarks/quality.py --content pan   # a panning camera (a homography per frame)
     python benchmarks/quality.py --content pan_object   # the same, and an object moving on its own
+    python benchmarks/quality.py --noise-scale 0.1      # the same cameras with a tenth of the noise
 
 Motion presets scale with the frame's shorter side (6 / 40 px per frame at 256² for slow /
 fast: 17 / 112 px at 720p), as the same scene filmed at a higher resolution moves. Frames above
@@ -217,13 +218,14 @@ def evaluate(args: argparse.Namespace) -> list[dict]:
             sets = [PanningHDRVideoDataset(args.samples, hw, tuple(patterns[k]), seed + 100,
                                            pan_range=pan_rates(hw, motion),
                                            scene=SceneConfig(photo_probability=args.photos),
-                                           phase=phase, moving_object=args.content == "pan_object")
+                                           phase=phase, moving_object=args.content == "pan_object",
+                                           noise_scale=args.noise_scale)
                     for phase in phases]
         else:
             sets = [SyntheticHDRVideoDataset(args.samples, size=hw, exposures=tuple(patterns[k]),
                                              seed=seed, motion=motion,
                                              scene=SceneConfig(photo_probability=args.photos),
-                                             phase=phase)
+                                             phase=phase, noise_scale=args.noise_scale)
                     for phase in phases]
         methods = ["hdrnet", "no_occlusion_fixing", "no_refinement", "no_learned_merge",
                    "no_alignment", "dis",
@@ -326,7 +328,8 @@ LABELS = {
 
 def to_markdown(results: list[dict], args: argparse.Namespace) -> str:
     lines = [f"Held-out synthetic clips: {results[0]['samples']} windows per row at "
-             f"sizes {args.sizes}, photo textures {args.photos:g}, random cameras, "
+             f"sizes {args.sizes}, photo textures {args.photos:g}, random cameras"
+             f"{f' (noise levels x {args.noise_scale:g})' if args.noise_scale != 1 else ''}, "
              f"dataset seeds {BENCH_SEED}+ (a sample's "
              f"seed is dataset seed x 1,000,003 + index; training uses dataset seed 0, validation "
              f"1, test 2){'; every scene once per reference exposure (--paired)' if args.paired else ''}. "
@@ -367,6 +370,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--paired", action="store_true",
                    help="score every scene once per reference exposure (K windows per sample), "
                         "so that the per-reference means are over the same scenes")
+    p.add_argument("--noise-scale", type=float, default=1.0,
+                   help="a factor on the random cameras' shot and read noise levels (the same "
+                        "scenes and cameras; 0.1: a tenth of the noise, 0: none)")
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--quick", action="store_true", help="2 windows of 64x64 per row (CI)")
     p.add_argument("--output", default="bench_out/quality.md")

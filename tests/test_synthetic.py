@@ -321,3 +321,25 @@ def test_fixed_phase_shows_the_same_scene_with_every_reference_exposure():
     assert torch.equal(default[1]["ldr"], sets[1][1]["ldr"])
     with pytest.raises(ValueError, match="phase must be None or 0..2"):
         SyntheticHDRVideoDataset(2, phase=3, **kw)
+
+
+def test_noise_scale_scales_the_cameras_noise_and_nothing_else():
+    from hdrnet.data.datasets import PanningHDRVideoDataset, SyntheticHDRVideoDataset
+    from hdrnet.data.synthetic import random_camera
+
+    full = random_camera(torch.Generator().manual_seed(4))
+    tenth = random_camera(torch.Generator().manual_seed(4), noise_scale=0.1)
+    assert tenth.noise.shot == pytest.approx(0.1 * full.noise.shot)
+    assert tenth.noise.read == pytest.approx(0.1 * full.noise.read)
+    assert (tenth.bits, tenth.gain, tenth.white_balance) == (full.bits, full.gain, full.white_balance)
+    for make in (lambda **kw: SyntheticHDRVideoDataset(1, size=32, seed=3, **kw),
+                 lambda **kw: PanningHDRVideoDataset(1, (32, 48), (-2.0, 1.0), seed=3, pan=2.0, **kw)):
+        a, b, none = make()[0], make(noise_scale=0.1)[0], make(noise_scale=0.0)[0]
+        torch.testing.assert_close(a["hdr"], b["hdr"], atol=0, rtol=0)  # the same scene
+        # less noise: the frames lie closer to the noiseless ones
+        err = [float((x["lin"] - none["lin"]).abs().mean()) for x in (a, b)]
+        assert err[1] < 0.5 * err[0]
+    with pytest.raises(ValueError, match="noise_scale"):
+        SyntheticHDRVideoDataset(1, size=32, noise_scale=-1.0)
+    with pytest.raises(ValueError, match="noise_scale"):
+        random_camera(torch.Generator(), noise_scale=float("nan"))

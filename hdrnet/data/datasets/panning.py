@@ -26,7 +26,7 @@ import torch.nn.functional as F
 from torch import Tensor
 
 from hdrnet.cycle import frames_per_sample
-from hdrnet.data.datasets.sample import _check_size, _SeededDataset, make_sample
+from hdrnet.data.datasets.sample import _check_size, _SeededDataset, check_noise_scale, make_sample
 from hdrnet.data.synthetic import SceneConfig, generate_clip, random_camera
 from hdrnet.models.warp import backward_warp
 
@@ -77,6 +77,7 @@ class PanningHDRVideoDataset(_SeededDataset):
             ``pan``; for training).
         ev_jitter: a per-sample offset ~ U(-ev_jitter, ev_jitter) of the whole cycle.
         moving_object: one object moving on its own over the panned scene (module docstring).
+        noise_scale: a factor on the random camera's shot and read noise levels.
 
     Example:
         >>> ds = PanningHDRVideoDataset(1, (64, 96), (-2.0, 1.0), seed=5, pan=4.0)
@@ -87,8 +88,10 @@ class PanningHDRVideoDataset(_SeededDataset):
     def __init__(self, num_samples: int, size: int | Sequence[int], exposures: Sequence[float],
                  seed: int, pan: float = 6.0, scene: SceneConfig | None = None,
                  phase: int | None = None, pan_range: tuple[float, float] | None = None,
-                 ev_jitter: float = 0.0, moving_object: bool = False) -> None:
+                 ev_jitter: float = 0.0, moving_object: bool = False,
+                 noise_scale: float = 1.0) -> None:
         super().__init__(num_samples, exposures, seed)
+        self.noise_scale = check_noise_scale(noise_scale)
         self.size = _check_size(size)
         limit = self.size[1] / 4
         if not 0.0 <= float(pan) <= limit:
@@ -160,7 +163,7 @@ class PanningHDRVideoDataset(_SeededDataset):
             hdr_frames, flow_ref_to, flow_to_ref, occ_ref_to = self._with_object(
                 2 * seed + 3, hdr_frames, flow_ref_to, flow_to_ref, occ_ref_to, abs(pan))
         evs, oracle_ev = self._pattern(index, generator, self.ev_jitter, n)
-        camera = random_camera(generator)
+        camera = random_camera(generator, self.noise_scale)
         return make_sample(hdr_frames, evs, oracle_ev, camera, generator,
                            (flow_ref_to, flow_to_ref, occ_ref_to))
 

@@ -10,7 +10,13 @@ import torch
 from torch import Tensor
 
 from hdrnet.cycle import frames_per_sample
-from hdrnet.data.datasets.sample import _check_size, _random_flip_rotate, _SeededDataset, make_sample
+from hdrnet.data.datasets.sample import (
+    _check_size,
+    _random_flip_rotate,
+    _SeededDataset,
+    check_noise_scale,
+    make_sample,
+)
 from hdrnet.data.synthetic import SceneConfig, generate_clip, random_camera
 
 
@@ -35,6 +41,8 @@ class SyntheticHDRVideoDataset(_SeededDataset):
             sample; None (default) cycles it with the index. Datasets that differ only in
             ``phase`` hold the same scenes, cameras and noise seeds: each scene seen with
             every exposure as the reference.
+        noise_scale: a factor on the random camera's shot and read noise levels (the same
+            draws: the same scenes and cameras, only less or more noise; 0: noiseless).
 
     Example:
         >>> ds = SyntheticHDRVideoDataset(4, size=64)
@@ -54,8 +62,10 @@ class SyntheticHDRVideoDataset(_SeededDataset):
         scene: SceneConfig | None = None,
         motion_range: tuple[float, float] | None = None,
         phase: int | None = None,
+        noise_scale: float = 1.0,
     ) -> None:
         super().__init__(num_samples, exposures, seed)
+        self.noise_scale = check_noise_scale(noise_scale)
         if phase is not None and not (isinstance(phase, int) and 0 <= phase < len(self.exposures)):
             raise ValueError(f"phase must be None or 0..{len(self.exposures) - 1}, got {phase!r}")
         self.phase = phase
@@ -103,7 +113,7 @@ class SyntheticHDRVideoDataset(_SeededDataset):
             flow_ref_to[i], occ_ref_to[i] = clip.flow_occlusion(c, i)
             flow_to_ref[i] = clip.flow(i, c)
         evs, oracle_ev = self._pattern(index, generator, self.ev_jitter, n)
-        camera = random_camera(generator)
+        camera = random_camera(generator, self.noise_scale)
         sample = make_sample(clip.hdr, evs, oracle_ev, camera, generator,
                              (flow_ref_to, flow_to_ref, occ_ref_to))
         if self.augment:

@@ -3,6 +3,7 @@ and :func:`render_exposures`."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import torch
@@ -66,7 +67,7 @@ class CameraParams:
         return hdr * (self.gain * wb)[:, None, None]
 
 
-def random_camera(generator: torch.Generator) -> CameraParams:
+def random_camera(generator: torch.Generator, noise_scale: float = 1.0) -> CameraParams:
     """A random camera for training-data synthesis.
 
     The response is, with equal odds, sRGB, a gamma curve (γ ~ U(1.8, 2.6)) or the sigmoid family
@@ -75,7 +76,11 @@ def random_camera(generator: torch.Generator) -> CameraParams:
 
     Args:
         generator: torch RNG.
+        noise_scale: a factor on the drawn shot and read noise levels (the same draws, so a
+            camera differs only in its noise; 0: noiseless).
     """
+    if not (math.isfinite(noise_scale) and noise_scale >= 0):
+        raise ValueError(f"noise_scale must be a finite number >= 0, got {noise_scale}")
     rng = _Rng(generator)
     kind = rng.randint(0, 2)
     if kind == 0:
@@ -84,7 +89,8 @@ def random_camera(generator: torch.Generator) -> CameraParams:
         response = GammaResponse(rng.uniform(*GAMMA_RANGE))
     else:
         response = SigmoidResponse(rng.uniform(*SIGMOID_N_RANGE), rng.uniform(*SIGMOID_SIGMA_RANGE))
-    noise = NoiseModel(shot=rng.log_uniform(*SHOT_NOISE_RANGE), read=rng.log_uniform(*READ_NOISE_RANGE))
+    noise = NoiseModel(shot=noise_scale * rng.log_uniform(*SHOT_NOISE_RANGE),
+                       read=noise_scale * rng.log_uniform(*READ_NOISE_RANGE))
     bits = 8 if rng.uniform() < EIGHT_BIT_PROBABILITY else 10
     gain = 2.0 ** rng.uniform(-GAIN_JITTER_STOPS, GAIN_JITTER_STOPS)
     wb = (
