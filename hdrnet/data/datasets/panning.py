@@ -26,8 +26,9 @@ import torch.nn.functional as F
 from torch import Tensor
 
 from hdrnet.cycle import frames_per_sample
-from hdrnet.data.datasets.sample import _check_size, _SeededDataset, check_noise_scale, make_sample
+from hdrnet.data.datasets.sample import _check_size, _SeededDataset, make_sample
 from hdrnet.data.synthetic import SceneConfig, generate_clip, random_camera
+from hdrnet.data.synthetic.camera import check_noise_scale
 from hdrnet.models.warp import backward_warp
 
 __all__ = ["PanningHDRVideoDataset", "turning_homography"]

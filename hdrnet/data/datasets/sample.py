@@ -3,7 +3,6 @@ seeded base of the generated datasets."""
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 
 import numpy as np
@@ -134,15 +133,6 @@ def make_sample(
         "oracle_lin": linearize(oracle_ldr, response).float(),
         "oracle_ev": oracle_ev.float(),
     }
-
-
-def check_noise_scale(noise_scale: float) -> float:
-    """``noise_scale`` as a float: a factor on the random cameras' shot and read noise levels
-    (:func:`~hdrnet.data.synthetic.random_camera`), finite and >= 0."""
-    if not (isinstance(noise_scale, (int, float)) and math.isfinite(noise_scale)
-            and noise_scale >= 0):
-        raise ValueError(f"noise_scale must be a finite number >= 0, got {noise_scale!r}")
-    return float(noise_scale)
 
 
 class _SeededDataset(Dataset):

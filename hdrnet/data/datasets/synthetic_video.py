@@ -14,10 +14,10 @@ from hdrnet.data.datasets.sample import (
     _check_size,
     _random_flip_rotate,
     _SeededDataset,
-    check_noise_scale,
     make_sample,
 )
 from hdrnet.data.synthetic import SceneConfig, generate_clip, random_camera
+from hdrnet.data.synthetic.camera import check_noise_scale
 
 
 class SyntheticHDRVideoDataset(_SeededDataset):

@@ -67,6 +67,15 @@ class CameraParams:
         return hdr * (self.gain * wb)[:, None, None]
 
 
+def check_noise_scale(noise_scale: float) -> float:
+    """``noise_scale`` as a float: a factor on the random cameras' shot and read noise levels
+    (:func:`random_camera`), finite and >= 0."""
+    if not (isinstance(noise_scale, (int, float)) and math.isfinite(noise_scale)
+            and noise_scale >= 0):
+        raise ValueError(f"noise_scale must be a finite number >= 0, got {noise_scale!r}")
+    return float(noise_scale)
+
+
 def random_camera(generator: torch.Generator, noise_scale: float = 1.0) -> CameraParams:
     """A random camera for training-data synthesis.
 
@@ -79,8 +88,7 @@ def random_camera(generator: torch.Generator, noise_scale: float = 1.0) -> Camer
         noise_scale: a factor on the drawn shot and read noise levels (the same draws, so a
             camera differs only in its noise; 0: noiseless).
     """
-    if not (math.isfinite(noise_scale) and noise_scale >= 0):
-        raise ValueError(f"noise_scale must be a finite number >= 0, got {noise_scale}")
+    noise_scale = check_noise_scale(noise_scale)
     rng = _Rng(generator)
     kind = rng.randint(0, 2)
     if kind == 0:
