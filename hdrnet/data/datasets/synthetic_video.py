@@ -10,12 +10,7 @@ import torch
 from torch import Tensor
 
 from hdrnet.cycle import frames_per_sample
-from hdrnet.data.datasets.sample import (
-    _check_size,
-    _random_flip_rotate,
-    _SeededDataset,
-    make_sample,
-)
+from hdrnet.data.datasets.sample import _check_size, _random_flip_rotate, _SeededDataset, make_sample
 from hdrnet.data.synthetic import SceneConfig, generate_clip, random_camera
 from hdrnet.data.synthetic.camera import check_noise_scale
 
