@@ -371,8 +371,31 @@ def test_datamodule_mixes_in_panning_samples():
     assert 0.0 < float(differs.float().mean()) < 0.5
 
 
+def test_datamodule_noise_range_gives_each_training_window_its_own_quieter_camera():
+    from hdrnet.data.synthetic.camera import draw_noise_scale
+
+    kw = dict(crop_size=32, train_samples=6, val_samples=2, num_workers=0, pan_fraction=0.5)
+    loud, quiet, silent = (HDRVideoDataModule(**kw, noise_scale=f) for f in (1.0, [0.1, 1.0], 0.0))
+    for dm in (loud, quiet, silent):
+        dm.setup("fit")
+    for a, b, none in zip(*(dm.train_set.datasets for dm in (loud, quiet, silent))):
+        assert b.noise_scale == (0.1, 1.0) and a.noise_scale == 1.0
+        factors = [draw_noise_scale(b.noise_scale, b.sample_seed(j)) for j in range(len(b))]
+        assert all(0.1 <= f <= 1.0 for f in factors) and len(set(factors)) == len(factors)
+        for j in range(len(b)):
+            x, y, clean = a[j], b[j], none[j]
+            torch.testing.assert_close(x["hdr"], y["hdr"], atol=0, rtol=0)  # the same scene
+            err = [float((s["lin"] - clean["lin"]).abs().mean()) for s in (x, y)]
+            assert err[1] < err[0], (j, factors[j])  # and less noise
+    # validation keeps the cameras' own levels
+    torch.testing.assert_close(loud.val_set[0]["ldr"], quiet.val_set[0]["ldr"], atol=0, rtol=0)
+
+
 @pytest.mark.parametrize("kwargs, message", [
     ({"pan_fraction": 1.5}, "pan_fraction"),
+    ({"noise_scale": [1.0, 0.1]}, "noise_scale"),
+    ({"noise_scale": [0.0, 1.0]}, "noise_scale"),
+    ({"noise_scale": -1.0}, "noise_scale"),
     ({"exposures": [-2.0]}, "two distinct"),
     ({"exposures": [-2.0, -2.0]}, "two distinct"),
     ({"exposures": [-2.0, float("nan")]}, "finite"),

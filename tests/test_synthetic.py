@@ -343,3 +343,5 @@ def test_noise_scale_scales_the_cameras_noise_and_nothing_else():
         SyntheticHDRVideoDataset(1, size=32, noise_scale=-1.0)
     with pytest.raises(ValueError, match="noise_scale"):
         random_camera(torch.Generator(), noise_scale=float("nan"))
+    with pytest.raises(ValueError, match="one noise factor"):  # a range is drawn per sample
+        random_camera(torch.Generator(), noise_scale=(0.1, 1.0))

@@ -17,6 +17,7 @@ from hdrnet.data.datasets import (
     frames_per_sample,
 )
 from hdrnet.data.synthetic import MOTION_REFERENCE_SIZE, SceneConfig
+from hdrnet.data.synthetic.camera import check_noise_scale
 
 __all__ = ["HDR_FOLDER_FRACTION", "MIN_CROP_SIZE", "SPLIT_OFFSETS", "HDRVideoDataModule"]
 
@@ -65,6 +66,10 @@ class HDRVideoDataModule(L.LightningDataModule):
             crop; validation and test stay as they are.
         pan_object: those pans carry one object that moves on its own across the scene
             (``PanningHDRVideoDataset(moving_object=True)``, the benchmark's ``pan_object``).
+        noise_scale: training only: a factor on the random cameras' shot and read noise
+            levels, or a range ``[lo, hi]`` from which each training window draws its factor
+            log-uniformly (e.g. ``[0.1, 1]``: cameras up to ten times quieter); validation and
+            test keep the cameras' own levels.
 
     Example:
         >>> dm = HDRVideoDataModule(crop_size=64, train_samples=4, batch_size=2, num_workers=0)
@@ -91,6 +96,7 @@ class HDRVideoDataModule(L.LightningDataModule):
         photo_probability: float = 0.0,
         pan_fraction: float = 0.0,
         pan_object: bool = False,
+        noise_scale: float | list[float] = 1.0,
     ) -> None:
         super().__init__()
         try:
@@ -140,6 +146,7 @@ class HDRVideoDataModule(L.LightningDataModule):
             raise ValueError(f"pan_fraction must be in [0, 1], got {pan_fraction}")
         self.pan_fraction = float(pan_fraction)
         self.pan_object = bool(pan_object)
+        self.noise_scale = check_noise_scale(noise_scale)
         self.train_set: Dataset | None = None
         self.val_set: Dataset | None = None
         self.test_set: Dataset | None = None
@@ -170,6 +177,7 @@ class HDRVideoDataModule(L.LightningDataModule):
             augment=self.augment if train else False,
             scene=self.scene,
             motion_range=(0.0, self.max_motion) if train and self.max_motion is not None else None,
+            noise_scale=self.noise_scale if train else 1.0,
         )
 
     def _synthetic_mix(self, num_samples: int) -> Dataset:
@@ -185,7 +193,7 @@ class HDRVideoDataModule(L.LightningDataModule):
         pans = PanningHDRVideoDataset(
             n_pan, self.crop_size, self.exposures, seed=self.split_seed("train") + PAN_SEED_OFFSET,
             scene=self.scene, pan_range=(0.0, scaled), ev_jitter=self.ev_jitter,
-            moving_object=self.pan_object)
+            moving_object=self.pan_object, noise_scale=self.noise_scale)
         if n_pan == num_samples:
             return pans
         return ConcatDataset([self._synthetic("train", num_samples - n_pan), pans])

@@ -28,7 +28,7 @@ from torch import Tensor
 from hdrnet.cycle import frames_per_sample
 from hdrnet.data.datasets.sample import _check_size, _SeededDataset, make_sample
 from hdrnet.data.synthetic import SceneConfig, generate_clip, random_camera
-from hdrnet.data.synthetic.camera import check_noise_scale
+from hdrnet.data.synthetic.camera import check_noise_scale, draw_noise_scale
 from hdrnet.models.warp import backward_warp
 
 __all__ = ["PanningHDRVideoDataset", "turning_homography"]
@@ -78,7 +78,8 @@ class PanningHDRVideoDataset(_SeededDataset):
             ``pan``; for training).
         ev_jitter: a per-sample offset ~ U(-ev_jitter, ev_jitter) of the whole cycle.
         moving_object: one object moving on its own over the panned scene (module docstring).
-        noise_scale: a factor on the random camera's shot and read noise levels.
+        noise_scale: a factor on the random camera's shot and read noise levels, or a
+            ``(lo, hi)`` range: each sample draws its factor log-uniformly from it.
 
     Example:
         >>> ds = PanningHDRVideoDataset(1, (64, 96), (-2.0, 1.0), seed=5, pan=4.0)
@@ -90,7 +91,7 @@ class PanningHDRVideoDataset(_SeededDataset):
                  seed: int, pan: float = 6.0, scene: SceneConfig | None = None,
                  phase: int | None = None, pan_range: tuple[float, float] | None = None,
                  ev_jitter: float = 0.0, moving_object: bool = False,
-                 noise_scale: float = 1.0) -> None:
+                 noise_scale: float | tuple[float, float] = 1.0) -> None:
         super().__init__(num_samples, exposures, seed)
         self.noise_scale = check_noise_scale(noise_scale)
         self.size = _check_size(size)
@@ -164,7 +165,7 @@ class PanningHDRVideoDataset(_SeededDataset):
             hdr_frames, flow_ref_to, flow_to_ref, occ_ref_to = self._with_object(
                 2 * seed + 3, hdr_frames, flow_ref_to, flow_to_ref, occ_ref_to, abs(pan))
         evs, oracle_ev = self._pattern(index, generator, self.ev_jitter, n)
-        camera = random_camera(generator, self.noise_scale)
+        camera = random_camera(generator, draw_noise_scale(self.noise_scale, seed))
         return make_sample(hdr_frames, evs, oracle_ev, camera, generator,
                            (flow_ref_to, flow_to_ref, occ_ref_to))
 

@@ -12,7 +12,7 @@ from torch import Tensor
 from hdrnet.cycle import frames_per_sample
 from hdrnet.data.datasets.sample import _check_size, _random_flip_rotate, _SeededDataset, make_sample
 from hdrnet.data.synthetic import SceneConfig, generate_clip, random_camera
-from hdrnet.data.synthetic.camera import check_noise_scale
+from hdrnet.data.synthetic.camera import check_noise_scale, draw_noise_scale
 
 
 class SyntheticHDRVideoDataset(_SeededDataset):
@@ -37,7 +37,8 @@ class SyntheticHDRVideoDataset(_SeededDataset):
             ``phase`` hold the same scenes, cameras and noise seeds: each scene seen with
             every exposure as the reference.
         noise_scale: a factor on the random camera's shot and read noise levels (the same
-            draws: the same scenes and cameras, only less or more noise; 0: noiseless).
+            draws: the same scenes and cameras, only less or more noise; 0: noiseless), or a
+            ``(lo, hi)`` range: each sample draws its factor log-uniformly from it.
 
     Example:
         >>> ds = SyntheticHDRVideoDataset(4, size=64)
@@ -57,7 +58,7 @@ class SyntheticHDRVideoDataset(_SeededDataset):
         scene: SceneConfig | None = None,
         motion_range: tuple[float, float] | None = None,
         phase: int | None = None,
-        noise_scale: float = 1.0,
+        noise_scale: float | tuple[float, float] = 1.0,
     ) -> None:
         super().__init__(num_samples, exposures, seed)
         self.noise_scale = check_noise_scale(noise_scale)
@@ -108,7 +109,7 @@ class SyntheticHDRVideoDataset(_SeededDataset):
             flow_ref_to[i], occ_ref_to[i] = clip.flow_occlusion(c, i)
             flow_to_ref[i] = clip.flow(i, c)
         evs, oracle_ev = self._pattern(index, generator, self.ev_jitter, n)
-        camera = random_camera(generator, self.noise_scale)
+        camera = random_camera(generator, draw_noise_scale(self.noise_scale, seed))
         sample = make_sample(clip.hdr, evs, oracle_ev, camera, generator,
                              (flow_ref_to, flow_to_ref, occ_ref_to))
         if self.augment:

@@ -4,6 +4,7 @@ and :func:`render_exposures`."""
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import torch
@@ -67,13 +68,36 @@ class CameraParams:
         return hdr * (self.gain * wb)[:, None, None]
 
 
-def check_noise_scale(noise_scale: float) -> float:
-    """``noise_scale`` as a float: a factor on the random cameras' shot and read noise levels
-    (:func:`random_camera`), finite and >= 0."""
-    if not (isinstance(noise_scale, (int, float)) and math.isfinite(noise_scale)
-            and noise_scale >= 0):
-        raise ValueError(f"noise_scale must be a finite number >= 0, got {noise_scale!r}")
-    return float(noise_scale)
+def check_noise_scale(noise_scale: float | Sequence[float]) -> float | tuple[float, float]:
+    """``noise_scale`` checked: a factor on the random cameras' shot and read noise levels
+    (:func:`random_camera`), finite and >= 0, or a ``(lo, hi)`` range with 0 < lo <= hi from
+    which each sample draws its factor (:func:`draw_noise_scale`)."""
+    if isinstance(noise_scale, (int, float)) and not isinstance(noise_scale, bool):
+        if math.isfinite(noise_scale) and noise_scale >= 0:
+            return float(noise_scale)
+    elif isinstance(noise_scale, (list, tuple)) and len(noise_scale) == 2 and all(
+            isinstance(v, (int, float)) and not isinstance(v, bool) for v in noise_scale):
+        lo, hi = (float(v) for v in noise_scale)
+        if 0 < lo <= hi and math.isfinite(hi):
+            return lo, hi
+    raise ValueError(f"noise_scale must be a finite number >= 0 or a range [lo, hi] with "
+                     f"0 < lo <= hi, got {noise_scale!r}")
+
+
+#: Odd 64-bit constant that spreads sample seeds over the noise-factor stream's seeds (the
+#: sample streams are small multiples of the sample seed, so a plain offset would share them).
+_NOISE_STREAM_MIX = 0x9E3779B97F4A7C15
+
+
+def draw_noise_scale(noise_scale: float | tuple[float, float], sample_seed: int) -> float:
+    """One sample's noise factor: ``noise_scale`` itself when it is a number; for a
+    ``(lo, hi)`` range, log-uniform in it from a stream of its own seeded by ``sample_seed``
+    (the sample's scene, camera and noise draws stay as they were)."""
+    if not isinstance(noise_scale, tuple):
+        return noise_scale
+    lo, hi = noise_scale
+    seed = (sample_seed * _NOISE_STREAM_MIX + 1) % 2**63
+    return _Rng(torch.Generator().manual_seed(seed)).log_uniform(lo, hi)
 
 
 def random_camera(generator: torch.Generator, noise_scale: float = 1.0) -> CameraParams:
@@ -89,6 +113,9 @@ def random_camera(generator: torch.Generator, noise_scale: float = 1.0) -> Camer
             camera differs only in its noise; 0: noiseless).
     """
     noise_scale = check_noise_scale(noise_scale)
+    if isinstance(noise_scale, tuple):
+        raise ValueError(f"random_camera takes one noise factor, got the range {noise_scale}; "
+                         f"draw a sample's factor with draw_noise_scale")
     rng = _Rng(generator)
     kind = rng.randint(0, 2)
     if kind == 0:
