@@ -94,7 +94,9 @@ class AtomicModelCheckpoint(ModelCheckpoint):
 
     Takes ModelCheckpoint's arguments. On set-up it makes the trainer write checkpoints
     through :class:`AtomicCheckpointIO` (where the trainer uses Lightning's default
-    ``TorchCheckpointIO``) and removes temp files that a killed run left in ``dirpath``. Its
+    ``TorchCheckpointIO``) and removes temp files that a killed run left in ``dirpath``. With
+    ``save_last``, ``last.ckpt`` is also written when training ends after steps that no
+    checkpoint holds yet (a ``max_time`` stop between two periodic saves). Its
     state in a checkpoint is stored under ModelCheckpoint's key, so checkpoints of runs made
     with the plain ModelCheckpoint resume with it and the other way round.
     """
@@ -105,6 +107,16 @@ class AtomicModelCheckpoint(ModelCheckpoint):
             trainer.strategy.checkpoint_io = AtomicCheckpointIO()
         if trainer.is_global_zero and self.dirpath is not None:
             remove_stale_temps(self.dirpath)
+
+    def on_train_end(self, trainer: Trainer, pl_module: LightningModule) -> None:
+        """With ``save_last``, ``last.ckpt`` holds the final step: a run stopped by
+        ``max_time`` or ``max_steps`` between two ``every_n_train_steps`` saves would
+        otherwise leave it at the save before (ModelCheckpoint writes it at train end only
+        when no checkpoint was written at all)."""
+        if (self.save_last and not self._should_skip_saving_checkpoint(trainer)
+                and self._last_global_step_saved != trainer.global_step):
+            self._save_last_checkpoint(trainer, self._monitor_candidates(trainer))
+        super().on_train_end(trainer, pl_module)
 
     @property
     def state_key(self) -> str:

@@ -410,6 +410,33 @@ def test_atomic_model_checkpoint_removes_stale_temps_and_keeps_state_key(tmp_pat
     assert not stale.exists()
 
 
+def test_last_checkpoint_holds_the_final_step_of_a_run_stopped_between_saves(tmp_path):
+    import lightning as L
+
+    from hdrnet.training_safety import AtomicModelCheckpoint
+
+    class Tiny(L.LightningModule):
+        def __init__(self):
+            super().__init__()
+            self.layer = torch.nn.Linear(2, 1)
+
+        def training_step(self, batch, batch_idx):
+            return self.layer(batch).square().mean()
+
+        def configure_optimizers(self):
+            return torch.optim.SGD(self.parameters(), lr=0.1)
+
+    callback = AtomicModelCheckpoint(dirpath=tmp_path, filename="step{step}", save_last=True,
+                                     auto_insert_metric_name=False, every_n_train_steps=2,
+                                     save_top_k=-1)
+    trainer = L.Trainer(max_steps=3, callbacks=[callback], logger=False, enable_progress_bar=False,
+                        enable_model_summary=False, accelerator="cpu", default_root_dir=tmp_path)
+    trainer.fit(Tiny(), torch.utils.data.DataLoader(torch.randn(8, 2), batch_size=2))
+    assert sorted(p.name for p in tmp_path.glob("step*.ckpt")) == ["step2.ckpt"]
+    last = torch.load(tmp_path / "last.ckpt", weights_only=True)
+    assert last["global_step"] == 3  # not the periodic save's step 2
+
+
 def test_nan_loss_stops_with_step_and_seed(monkeypatch):
     from hdrnet.training_safety import NonFiniteLossError, NonFiniteLossGuard
 
