@@ -153,3 +153,21 @@ def test_the_flow_input_ablation_pair_differs_only_in_the_cnn_input(base, capsys
     assert matched == cnn_only
     assert matched["data"] == {**matched["data"], **{k: v for k, v in base["data"].items()
                                                       if k != "val_samples"}}
+
+
+def test_heads_2exp_quiet_trains_the_heads_on_quieter_cameras_and_moving_object_pans(capsys):
+    from hdrnet.data.datamodule import HDRVideoDataModule
+
+    quiet = _resolved("heads_2exp_quiet.yaml", capsys)
+    heads = _resolved("heads_2exp.yaml", capsys)
+    assert quiet["model"]["frozen"] == ["flow_net"] and quiet["model"]["weights"] == "default"
+    data = quiet["data"]
+    assert data["noise_scale"] == [0.1, 1.0] and heads["data"]["noise_scale"] == 1.0
+    assert data["pan_fraction"] == 0.5 and data["pan_object"] is True
+    assert quiet["trainer"]["callbacks"][0]["init_args"]["dirpath"] == \
+        "checkpoints/heads_2exp_quiet"
+    assert quiet["model"]["scheduler"]["init_args"]["T_max"] == quiet["trainer"]["max_steps"]
+    for key in ("crop_size", "photo_probability", "max_motion"):
+        assert data[key] == heads["data"][key], key
+    dm = HDRVideoDataModule(**{**data, "train_samples": 4, "num_workers": 0})
+    assert dm.noise_scale == (0.1, 1.0)
