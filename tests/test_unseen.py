@@ -94,6 +94,34 @@ def test_the_reference_keeps_its_own_flows_where_they_align_the_neighbours_bette
     torch.testing.assert_close(tie, untested)  # no better: the fill stays
 
 
+def test_the_reference_keeps_its_own_flows_where_the_neighbours_clip_where_it_clips(
+        monkeypatch) -> None:
+    # a bright square on a dark textured scene; a saw it 3 px to the left, b 3 px to the
+    # right, but the reference (fully clipped on the square, gain 8) sits 2 px right of the
+    # midpoint (an accelerating object): the neighbours' own flow a->b = +6 px is right, and
+    # its halves make a and b agree exactly as well as the reference's true flows do
+    torch.manual_seed(0)
+    scene = 0.02 + 0.03 * F.avg_pool2d(torch.rand(1, 3, 64, 64), 3, stride=1, padding=1)
+    scene[..., 24:40, 24:40] = 0.5
+    lin_a, lin_b = torch.roll(scene, -3, dims=-1), torch.roll(scene, 3, dims=-1)
+    lin_ref = (8.0 * torch.roll(scene, 2, dims=-1)).clamp(max=1.0)
+    between = torch.stack([_uniform_x(6.0, 64), _uniform_x(-6.0, 64)], 1)
+    own = (_uniform_x(-5.0, 64), _uniform_x(1.0, 64))  # the true ref->a, ref->b
+    monkeypatch.setattr(unseen, "MASK_BLUR", 1)
+    args = (lin_ref, lin_a, lin_b, between, torch.tensor([0.5]), torch.tensor([True]),
+            torch.tensor([8.0]))
+    subs, (untested, _, _) = unseen_fields(*args)
+    torch.testing.assert_close(subs[0], _uniform_x(-3.0, 64))  # the midpoint's flows
+    code = [unseen.CANONICAL.forward(x.clamp(0.0, 1.0)) for x in (lin_ref, lin_a, lin_b)]
+    edge = (slice(None), slice(None), slice(28, 36), slice(26, 30))  # inside its left edge
+    assert float(pair_agreement(code[1], code[2], *subs[:2])[edge].max()) < 1e-5  # no power
+    assert float(unseen.reference_disagreement(code[0], lin_a, lin_b, torch.tensor([8.0]),
+                                               *subs[:2])[edge].min()) > 0.02
+    assert float(untested[edge].min()) > 0.5  # the square would be filled by the midpoint
+    tested = unseen_fields(*args, own=own)[1][0]
+    assert float(tested[edge].max()) == 0.0  # its own flows clip where it clips: they stay
+
+
 def test_fill_changes_only_clipped_regions_of_a_bright_reference() -> None:
     torch.manual_seed(0)
     net = HDRNet(2).eval()

@@ -29,7 +29,13 @@ onto the reference by the right pair of flows, they agree with each other, clipp
 not. So the reference's fill is kept only where its substitute flows make them agree at least as
 well as its own flows do (:func:`pair_agreement`).
 
-What that test cannot see is an error that moves both substitutes alike: on a curved or
+The substitutes are fractions of the flow that aligns a and b, so wherever that flow is
+right they make a and b agree by construction, whether or not the reference lies where
+constant velocity puts it. The test therefore also asks the reference: a and b, warped onto it
+and matched to its exposure, must clip where it clips (:func:`reference_disagreement`), which
+tells flows apart at the edges of the clipped region and where it is only partly clipped.
+
+What the neighbours' test cannot see is an error that moves both substitutes alike: on a curved or
 accelerating path the reference lies off the straight line between a and b, yet a and b warped
 by the constant-velocity flows still agree. Over three frames (K = 3) that error won: since the
 search propagates flows into clipped regions, the shipped 3-exposure model scores better on
@@ -51,7 +57,8 @@ from hdrnet.models.warp import backward_warp, resize_flow
 from hdrnet.photometry import CANONICAL
 
 __all__ = ["grid_size", "downsampled", "unseen_mask", "neighbour_flows_to_ref", "fill_unseen",
-           "match_gate", "pair_agreement", "unseen_fields", "NEIGHBOUR_SEARCH_ROUNDS"]
+           "match_gate", "pair_agreement", "reference_disagreement", "unseen_fields",
+           "NEIGHBOUR_SEARCH_ROUNDS"]
 
 #: a matched linear value counts as clipped from CLIP_LO (partly) to CLIP_HI (fully): the flow
 #: CNN's inputs are clipped at 1, and the last few percent below it carry little texture in
@@ -89,7 +96,11 @@ NEIGHBOUR_SEARCH_ROUNDS = 1
 #: much (box-averaged mean absolute code difference). 12 photo windows at 256², 2 exposures,
 #: PSNR-T / PSNR-L slow, fast: fill without the test 31.16 / 36.05, 29.77 / 31.65 dB; with it
 #: (0.005) 31.18 / 36.04, 29.91 / 32.12 (0.002: 31.18 / 36.03, 29.92 / 32.12; 0.02: 31.17 /
-#: 36.05, 29.88 / 32.05); no fill at all 31.11 / 34.83, 29.94 / 32.23
+#: 36.05, 29.88 / 32.05); no fill at all 31.11 / 34.83, 29.94 / 32.23. The test's reference
+#: term (:func:`reference_disagreement`, added to the neighbours' term; 2026-12-21, 2
+#: exposures, PSNR-T / PSNR-L, without -> with it): 256² (12 windows) slow 32.13 / 37.88 ->
+#: 32.24 / 37.84, fast 31.34 / 34.19 -> 31.38 / 34.34; 384×256 paired slow 32.58 / 38.58 ->
+#: 32.60 / 38.48, fast 31.14 / 32.62 -> 31.22 / 32.84 (docs/quality_history.md)
 AGREEMENT_MARGIN = 0.005
 #: the mask is widened and softened by a box filter of this size (pixels), so that the fill
 #: also covers the blurred rim of a clipped region and does not switch abruptly
@@ -168,6 +179,21 @@ def pair_agreement(code_a: Tensor, code_b: Tensor, to_a: Tensor, to_b: Tensor) -
     return box_difference(backward_warp(code_a, to_a), backward_warp(code_b, to_b))
 
 
+def reference_disagreement(code_ref: Tensor, lin_a: Tensor, lin_b: Tensor, gain: Tensor,
+                           to_a: Tensor, to_b: Tensor) -> Tensor:
+    """How badly (B, 1, H, W) the neighbours a and b, warped onto the reference by the flows
+    ref->a ``to_a`` and ref->b ``to_b`` and matched to its exposure (times ``gain``, (B,),
+    clipped at 1 as the reference is), differ from the reference ``code_ref`` (B, 3, H, W
+    canonical codes): the mean of their box-averaged mean absolute code differences. Deep in
+    a clipped region every flow that lands on pixels as bright scores 0; near its edge, and
+    where the reference is only partly clipped, a flow that puts the neighbours' bright region
+    elsewhere does not. ``lin_a``, ``lin_b``: (B, 3, H, W) linear values."""
+    g = gain.view(-1, 1, 1, 1).to(lin_a.dtype)
+    return 0.5 * sum(
+        box_difference(code_ref, CANONICAL.forward((g * backward_warp(lin, flow)).clamp(0.0, 1.0)))
+        for lin, flow in ((lin_a, to_a), (lin_b, to_b)))
+
+
 def unseen_fields(lin_ref: Tensor, lin_a: Tensor, lin_b: Tensor, between: Tensor, frac_a: Tensor,
                   darker: Tensor, gain: Tensor, scale: int = 1,
                   own: tuple[Tensor, Tensor] | None = None,
@@ -184,8 +210,9 @@ def unseen_fields(lin_ref: Tensor, lin_a: Tensor, lin_b: Tensor, between: Tensor
         scale: compute at 1/scale of the frame (the flow CNN's own resolution; the flows are
             smooth there) and upsample: the full-resolution work is then only the blend.
         own: the reference's own flows ref->a and ref->b (B, 2, H, W): the reference's fill is
-            then kept only where its substitutes align a and b at least as well
-            (:data:`AGREEMENT_MARGIN`); None: no such test.
+            then kept only where its substitutes align a and b with each other
+            (:func:`pair_agreement`) and with the reference (:func:`reference_disagreement`)
+            at least as well, summed (:data:`AGREEMENT_MARGIN`); None: no such test.
         small_images: ``lin_ref``, ``lin_a``, ``lin_b`` already area-downsampled to 1/scale
             (:func:`downsampled`), if the caller has them.
 
@@ -213,8 +240,12 @@ def unseen_fields(lin_ref: Tensor, lin_a: Tensor, lin_b: Tensor, between: Tensor
     match_ref = 0.5 * (backward_warp(match_a, subs[0]) + backward_warp(match_b, subs[1]))
     m_ref = 0.5 * (fb_a + fb_b) * match_ref * unseen_mask(small_ref, torch.ones_like(gain))
     if own is not None:
+        own_small = tuple(resize_flow(f, small) for f in own)
+        code_ref = CANONICAL.forward(small_ref.clamp(0.0, 1.0))
         worse = (pair_agreement(code_a, code_b, *subs[:2])
-                 - pair_agreement(code_a, code_b, *(resize_flow(f, small) for f in own)))
+                 - pair_agreement(code_a, code_b, *own_small)
+                 + reference_disagreement(code_ref, small_a, small_b, gain, *subs[:2])
+                 - reference_disagreement(code_ref, small_a, small_b, gain, *own_small))
         m_ref = m_ref * (1.0 - worse / AGREEMENT_MARGIN).clamp(0.0, 1.0)
     masks = (m_ref, ok_a * unseen_mask(small_a, gain), ok_b * unseen_mask(small_b, gain))
     if small != size:
