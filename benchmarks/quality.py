@@ -113,7 +113,8 @@ ABLATIONS = {"no_unseen_fill": Ablation(unseen_fill=False),
              "no_global_motion": Ablation(global_motion=False),
              "no_occlusion_fixing": Ablation(occlusion_fixing=False),
              "no_refinement": Ablation(refinement=False),
-             "no_learned_merge": Ablation(learned_merge=False)}
+             "no_learned_merge": Ablation(learned_merge=False),
+             "no_sharp_warp": Ablation(sharp_warp=False)}
 
 
 @torch.no_grad()
@@ -227,7 +228,8 @@ def evaluate(args: argparse.Namespace) -> list[dict]:
                                              scene=SceneConfig(photo_probability=args.photos),
                                              phase=phase, noise_scale=args.noise_scale)
                     for phase in phases]
-        methods = ["hdrnet", "no_occlusion_fixing", "no_refinement", "no_learned_merge",
+        methods = ["hdrnet", "no_sharp_warp", "no_occlusion_fixing", "no_refinement",
+                   "no_learned_merge",
                    "no_alignment", "dis",
                    "true_flow", "oracle", "oracle_prior"]
         if net.unseen_fill:
@@ -317,6 +319,7 @@ LABELS = {
     "cnn_only": "hdrnet, CNN-only flow input (no exposure matching)",
     "no_occlusion_fixing": "hdrnet without occlusion fixing",
     "no_learned_merge": "hdrnet with the merge head's prior alone (a hat-weighted merge)",
+    "no_sharp_warp": "hdrnet, bilinear warps where a bright reference clips (not bicubic)",
     "no_refinement": "hdrnet without refinement (its prior: visibility-weighted warps)",
     "no_alignment": "same merge, no alignment (zero flow)",
     "dis": "OpenCV DIS flow (exposure-matched) + same merge",

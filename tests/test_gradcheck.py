@@ -11,6 +11,8 @@ the forward pass is spelled.
 
 from __future__ import annotations
 
+import math
+
 import pytest
 import torch
 from hypothesis import given, settings
@@ -126,22 +128,44 @@ def test_resize_flow_scales_a_constant_flow_exactly() -> None:
 
 
 @pytest.mark.parametrize("padding_mode", ["border", "zeros"])
-def test_gradcheck_backward_warp(padding_mode: str) -> None:
+@pytest.mark.parametrize("mode", ["bilinear", "bicubic"])
+def test_gradcheck_backward_warp(padding_mode: str, mode: str) -> None:
     image = _rand(1, 2, 5, 6)
     # sub-pixel flows away from integer positions (bilinear sampling has kinks there)
     flow = (0.2 + 0.6 * torch.rand(1, 2, 5, 6, dtype=D64)) * torch.sign(
         torch.randn(1, 2, 5, 6, dtype=D64))
     flow = (flow + torch.randint(-1, 2, (1, 2, 5, 6))).requires_grad_()
-    assert gradcheck(lambda i, f: backward_warp(i, f, padding_mode), (image, flow))
+    assert gradcheck(lambda i, f: backward_warp(i, f, padding_mode, mode), (image, flow))
 
 
-def test_backward_warp_by_an_integer_shift_is_the_shift() -> None:
+@pytest.mark.parametrize("mode", ["bilinear", "bicubic"])
+def test_backward_warp_by_an_integer_shift_is_the_shift(mode: str) -> None:
     image = torch.rand(1, 3, 5, 6, dtype=D64)
     flow = torch.zeros(1, 2, 5, 6, dtype=D64)
     flow[:, 0] = 1.0  # each pixel reads its right neighbour
-    out = backward_warp(image, flow)
+    out = backward_warp(image, flow, mode=mode)
     assert torch.allclose(out[..., :-1], image[..., 1:], rtol=0.0, atol=1e-12)
     assert torch.allclose(out[..., -1], image[..., -1], rtol=0.0, atol=1e-12)  # border
+
+
+def test_a_bicubic_warp_by_half_a_pixel_keeps_fine_detail_that_a_bilinear_one_blurs() -> None:
+    # a horizontal cosine of period 3 px, shifted by half a pixel: the bilinear sample halves
+    # its amplitude (cos(pi / 3)), the cubic convolution keeps ~0.9 of it
+    x = torch.arange(48, dtype=D64)
+    image = torch.cos(2 * math.pi * x / 3).expand(1, 1, 8, 48).contiguous()
+    flow = torch.zeros(1, 2, 8, 48, dtype=D64)
+    flow[:, 0] = 0.5
+    truth = torch.cos(2 * math.pi * (x + 0.5) / 3)
+    inner = slice(4, -4)  # away from the border padding
+    err = {m: (backward_warp(image, flow, mode=m)[0, 0, 4, inner] - truth[inner]).abs().max()
+           for m in ("bilinear", "bicubic")}
+    assert err["bilinear"] > 0.4
+    assert err["bicubic"] < 0.5 * err["bilinear"]
+
+
+def test_backward_warp_refuses_an_unknown_mode() -> None:
+    with pytest.raises(ValueError, match="mode must be"):
+        backward_warp(torch.rand(1, 1, 4, 4), torch.zeros(1, 2, 4, 4), mode="nearest")
 
 
 # ============================================================================ responses

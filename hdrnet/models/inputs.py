@@ -205,6 +205,9 @@ class Ablation:
         global_motion: homographies fitted to the flows as hypotheses: a pair flow's own fit
             as a candidate after the local search, and each reference flow's fit where a bright
             reference is clipped (:mod:`hdrnet.models.global_motion`).
+        sharp_warp: where a bright reference is clipped, its darker neighbours are warped
+            bicubically (off: bilinearly everywhere, as the network was trained): see
+            :data:`hdrnet.models.network.SHARP_CODES`.
     """
 
     unseen_fill: bool = True
@@ -219,3 +222,4 @@ class Ablation:
     variational: bool = True
     finer_grid: bool = True
     global_motion: bool = True
+    sharp_warp: bool = True

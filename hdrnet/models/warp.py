@@ -16,7 +16,7 @@ from torch import Tensor
 
 from hdrnet.models.layers import upsample_to
 
-__all__ = ["backward_warp", "resize_flow", "sample_coords"]
+__all__ = ["backward_warp", "resize_flow", "sample_coords", "sharpened"]
 
 
 def sample_coords(flow: Tensor) -> tuple[Tensor, Tensor]:
@@ -44,7 +44,8 @@ def _normalized_coords(flow: Tensor) -> tuple[Tensor, Tensor]:
     return map_x, map_y
 
 
-def backward_warp(image: Tensor, flow: Tensor, padding_mode: str = "border") -> Tensor:
+def backward_warp(image: Tensor, flow: Tensor, padding_mode: str = "border",
+                  mode: str = "bilinear") -> Tensor:
     """Warp ``image`` (the frame b) onto the frame a with ``flow`` a->b.
 
     Args:
@@ -52,9 +53,12 @@ def backward_warp(image: Tensor, flow: Tensor, padding_mode: str = "border") -> 
         flow: (B, 2, H, W) in pixels.
         padding_mode: what out-of-frame samples read: "border" (nearest edge pixel) or "zeros".
             Out-of-frame pixels are flagged by :func:`hdrnet.models.occlusion.out_of_frame`.
+        mode: "bilinear", or "bicubic" (grid_sample's cubic convolution, a = -0.75: sharper
+            at sub-pixel shifts, where a bilinear sample blurs, but it can overshoot an edge
+            by up to ~10 % of its step, so the caller clamps a bounded image).
 
     Returns:
-        (B, C, H, W): ``image`` sampled bilinearly at p + flow(p) (align_corners=True).
+        (B, C, H, W): ``image`` sampled at p + flow(p) (align_corners=True).
 
     Example:
         >>> img = torch.rand(1, 3, 8, 8)
@@ -64,9 +68,26 @@ def backward_warp(image: Tensor, flow: Tensor, padding_mode: str = "border") -> 
     KORNIA_CHECK_SHAPE(image, ["B", "C", "H", "W"])
     if flow.shape[-2:] != image.shape[-2:] or flow.shape[0] != image.shape[0]:
         raise ValueError(f"flow {tuple(flow.shape)} does not match image {tuple(image.shape)}")
+    if mode not in ("bilinear", "bicubic"):
+        raise ValueError(f"mode must be 'bilinear' or 'bicubic', got {mode!r}")
     map_x, map_y = _normalized_coords(flow)
-    return remap(image, map_x, map_y, mode="bilinear", padding_mode=padding_mode,
+    return remap(image, map_x, map_y, mode=mode, padding_mode=padding_mode,
                  align_corners=True, normalized_coordinates=True)
+
+
+def sharpened(warped: Tensor, image: Tensor, flow: Tensor, weight: Tensor) -> Tensor:
+    """A bilinear ``warped = backward_warp(image, flow)`` of an image of codes or linear values in
+    [0, 1], made bicubic (clamped to [0, 1]) by ``weight`` (B, 1, H, W) in [0, 1]: where it is
+    0 the result is ``warped`` itself. All-zero rows of the batch skip the cubic warp."""
+    rows = weight.flatten(1).amax(1) > 0
+    if not bool(rows.any()):
+        return warped
+    if bool(rows.all()):  # no copies of the rows
+        return torch.lerp(warped, backward_warp(image, flow, mode="bicubic").clamp_(0.0, 1.0),
+                          weight)
+    idx = rows.nonzero().squeeze(1)
+    cubic = backward_warp(image[idx], flow[idx], mode="bicubic").clamp_(0.0, 1.0)
+    return warped.index_add(0, idx, weight[idx] * (cubic - warped[idx]))
 
 
 def resize_flow(flow: Tensor, size: tuple[int, int]) -> Tensor:
