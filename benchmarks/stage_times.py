@@ -55,7 +55,8 @@ def main() -> None:
 
     for name in ("warp_with_mask", "fill_occlusions", "select_flows", "refine_flows",
                  "refine_on_finer_grid",
-                 "unseen_fields", "fill_unseen", "fill_global_motion", "with_global_candidate"):
+                 "unseen_fields", "fill_unseen", "fill_global_motion", "with_global_candidate",
+                 "clipped_weight", "sharpen_clipped"):
         timed(network, name)
     import hdrnet.models.global_motion as global_motion
     for name in ("align_homography", "motion_trust"):

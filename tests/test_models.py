@@ -20,7 +20,6 @@ from hdrnet.models.occlusion import (
     warp_agreement,
     warp_with_mask,
 )
-from hdrnet.models.warp import sharpened
 
 
 def _window(k: int, b: int = 2, h: int = 45, w: int = 70, seed: int = 0):
@@ -160,59 +159,6 @@ def test_occlusion_mask_on_the_flow_grid_matches_the_full_resolution_one(cut):
     assert (occ[40:88, 81:87] > 0.6).all()  # the background the square uncovers, 8 px wide
     assert (occ[40:88, 100:130] < 0.1).all() and (occ[:, :4] < 0.1).all()  # visible
     assert (occ[:, 140:] > 0.9).all()  # matches beyond the right edge
-
-
-def test_sharpened_is_the_bilinear_warp_at_weight_zero_and_the_clamped_cubic_one_at_one():
-    """Per pixel and per row: weight 0 keeps the bilinear warp, 1 takes the bicubic warp
-    clamped to [0, 1] (a hard edge makes it overshoot), and a row of zeros is left alone."""
-    img = torch.zeros(3, 3, 16, 24)
-    img[..., 12:] = 1.0  # black | clipped white
-    flow = torch.full((3, 2, 16, 24), 0.4)
-    weight = torch.zeros(3, 1, 16, 24)
-    weight[0] = 1.0
-    weight[1, ..., :12] = 1.0  # the left half only (the edge's dark side)
-    bilinear = backward_warp(img, flow)
-    out = sharpened(bilinear, img, flow, weight)
-    cubic = F.grid_sample(img, torch.stack(torch.meshgrid(  # the cubic warp, by hand
-        torch.arange(16.0) + 0.4, torch.arange(24.0) + 0.4, indexing="ij")[::-1], -1)[None]
-        .expand(3, -1, -1, -1) / torch.tensor([23.0, 15.0]) * 2 - 1, mode="bicubic",
-        padding_mode="border", align_corners=True)
-    assert cubic.min() < -0.01 and cubic.max() > 1.01  # it does overshoot
-    torch.testing.assert_close(out[0], cubic[0].clamp(0, 1), atol=1e-5, rtol=0)
-    torch.testing.assert_close(out[1, ..., 12:], bilinear[1, ..., 12:], atol=0, rtol=0)
-    torch.testing.assert_close(out[1, ..., :12], cubic[1, ..., :12].clamp(0, 1), atol=1e-5,
-                               rtol=0)
-    assert torch.equal(out[2], bilinear[2])
-    assert torch.equal(sharpened(bilinear, img, flow, torch.zeros_like(weight)), bilinear)
-
-
-def test_the_sharp_warp_acts_only_where_a_bright_reference_clips_and_the_warps_agree():
-    """Bicubic warps replace bilinear ones only where the reference is bright and clipped
-    (its max channel's code above SHARP_CODES[0]) and its darker neighbours' warps agree; a
-    dark reference's window is left exactly as it was."""
-    from hdrnet.models.network import SHARP_CODES
-
-    net = HDRNet(**TINY)
-    g = torch.Generator().manual_seed(5)
-    scene = torch.rand(1, 1, 3, 32, 48, generator=g)  # codes of a static textured scene
-    half = torch.zeros(1, 3, 2, 32, 48)
-    half[:, :, 0] = 0.5  # the neighbours' content half a pixel to the right
-    flows = Flows(half, -half)
-    with torch.no_grad():
-        for ev, clips in (([-2.0, 1.0, -2.0], True), ([1.0, -2.0, 1.0], False)):
-            ev = torch.tensor([ev])
-            lin = (scene.pow(2.2) * torch.exp2(ev - ev.max()).view(1, 3, 1, 1, 1)).clamp(0, 1)
-            frames = Frames(None, lin.expand(1, 3, 3, 32, 48).contiguous(), ev)
-            on = net(frames, flows)
-            off = net(frames, flows, ablation=Ablation(sharp_warp=False))
-            if not clips:
-                assert torch.equal(on["hdr"], off["hdr"])
-                continue
-            moved = (on["warped"] - off["warped"]).abs().amax((0, 1, 2, 3))  # [H, W]
-            bright = scene[0, 0].amax(0) > SHARP_CODES[0]
-            assert moved[~bright].max() < 1e-6  # nothing moves where the reference is well exposed
-            assert moved[bright].max() > 1e-3
-            assert not torch.equal(on["hdr"], off["hdr"])
 
 
 @pytest.mark.parametrize("size", [(64, 96), (61, 93)])

@@ -111,3 +111,17 @@ def test_the_quality_benchmarks_pans_turn_by_fractions_of_a_pixel_either_way():
     assert all(lo - 0.05 < abs(r) < hi + 0.05 for r in rates)
     assert any(r > 0 for r in rates) and any(r < 0 for r in rates)
     assert all(abs(abs(r) - round(abs(r))) > 0.02 for r in rates)
+
+
+@pytest.mark.slow
+def test_warp_sharpness_benchmark_finds_the_cubic_warp_sharper(tmp_path):
+    """With the true flow and no noise, a bicubic warp of either darker neighbour keeps more of
+    the highlights' detail than a bilinear one, and the true exposure bounds both."""
+    res = _run([sys.executable, str(ROOT / "benchmarks" / "warp_sharpness.py"), "--samples", "2",
+                "--noise-scale", "0"], tmp_path)
+    assert res.returncode == 0, res.stderr[-3000:]
+    score = {line.rsplit(None, 1)[0].strip(): float(line.rsplit(None, 1)[1])
+             for line in res.stdout.splitlines()[1:]}
+    for frame in ("previous", "next"):
+        assert score[f"{frame} frame, bicubic"] > score[f"{frame} frame, bilinear"] + 0.5
+        assert score["the true missing exposure"] > score[f"{frame} frame, bicubic"]

@@ -207,7 +207,7 @@ class Ablation:
             reference is clipped (:mod:`hdrnet.models.global_motion`).
         sharp_warp: where a bright reference is clipped, its darker neighbours are warped
             bicubically (off: bilinearly everywhere, as the network was trained): see
-            :data:`hdrnet.models.network.SHARP_CODES`.
+            :mod:`hdrnet.models.sharp`.
     """
 
     unseen_fill: bool = True

@@ -35,26 +35,15 @@ from hdrnet.models.inputs import (
     window_length,
 )
 from hdrnet.models.layers import crop_to, downsample, pad_to_multiple
-from hdrnet.models.occlusion import fb_tolerance, fill_occlusions, warp_agreement, warp_with_mask
+from hdrnet.models.occlusion import fb_tolerance, fill_occlusions, warp_with_mask
+from hdrnet.models.sharp import clipped_weight, sharpen_clipped
 from hdrnet.models.unseen import NEIGHBOUR_SEARCH_ROUNDS, downsampled, fill_unseen, unseen_fields
-from hdrnet.models.warp import resize_flow, sharpened
+from hdrnet.models.warp import resize_flow
 from hdrnet.photometry import CANONICAL, match_gains
 
 __all__ = ["HDRNet", "CANONICAL", "MIN_SIZE", "group_offsets", "Frames", "Flows", "Scales",
            "Ablation"]
 
-#: where a bright reference is clipped (its max channel's canonical code rising from the first
-#: to the second value) and its two darker neighbours of one exposure, warped, agree
-#: (:func:`~hdrnet.models.occlusion.warp_agreement`), their warps are bicubic, not bilinear
-#: (:func:`~hdrnet.models.warp.sharpened`). There the merge has nothing but those warps to take
-#: the highlights' detail from, and a bilinear sample at a sub-pixel shift blurs it (a
-#: half-pixel shift halves the amplitude at 1/3 of the sampling rate; the cubic convolution
-#: keeps 0.9 of it). Elsewhere a bilinear sample's averaging of the noise is worth more than
-#: the detail: bicubic warps everywhere cost 0.5-1.0 dB PSNR-T on the dark-reference frames of
-#: every 2-exposure row of the quality benchmark, and where the warps disagree a blurred guess
-#: errs less than a sharp one (docs/quality_history.md, "Sharp warps where a bright reference
-#: clips").
-SHARP_CODES = (0.85, 0.95)
 #: run as trained, every part on
 NATIVE = Scales()
 FULL = Ablation()
@@ -471,14 +460,10 @@ class HDRNet(nn.Module):
         tol = fb_tolerance(darker).to(ref.dtype)
         warp_a, occ_a = warp_with_mask(grp(lin, ia), fa, fa_back, grid, tol)
         warp_b, occ_b = warp_with_mask(grp(lin, ib), fb, fb_back, grid, tol)
-        if ablation.sharp_warp and any_darker:  # cubic where a bright reference is clipped
-            lo, hi = SHARP_CODES
-            sharp = ((CANONICAL.forward(ref.amax(1, keepdim=True)) - lo) / (hi - lo)).clamp(0, 1)
-            sharp = rep(sharp) * darker.view(-1, 1, 1, 1)
-            if bool(sharp.any()):  # and where the two bilinear warps agree: aligned there
-                sharp = sharp * warp_agreement(CANONICAL.forward(warp_a), CANONICAL.forward(warp_b))
-            warp_a = sharpened(warp_a, grp(lin, ia), fa, sharp)
-            warp_b = sharpened(warp_b, grp(lin, ib), fb, sharp)
+        if ablation.sharp_warp and any_darker:  # bicubic where a bright reference clips
+            sharp = rep(clipped_weight(ref)) * darker.view(-1, 1, 1, 1)
+            warp_a, warp_b = sharpen_clipped(warp_a, warp_b, grp(lin, ia), grp(lin, ib), fa, fb,
+                                             sharp)
         if self.occlusion_fixing and ablation.occlusion_fixing:
             warp_a, warp_b = fill_occlusions(warp_a, warp_b, occ_a, occ_b)
         else:

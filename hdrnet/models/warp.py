@@ -16,7 +16,7 @@ from torch import Tensor
 
 from hdrnet.models.layers import upsample_to
 
-__all__ = ["backward_warp", "resize_flow", "sample_coords", "sharpened"]
+__all__ = ["backward_warp", "resize_flow", "sample_coords"]
 
 
 def sample_coords(flow: Tensor) -> tuple[Tensor, Tensor]:
@@ -73,21 +73,6 @@ def backward_warp(image: Tensor, flow: Tensor, padding_mode: str = "border",
     map_x, map_y = _normalized_coords(flow)
     return remap(image, map_x, map_y, mode=mode, padding_mode=padding_mode,
                  align_corners=True, normalized_coordinates=True)
-
-
-def sharpened(warped: Tensor, image: Tensor, flow: Tensor, weight: Tensor) -> Tensor:
-    """A bilinear ``warped = backward_warp(image, flow)`` of an image of codes or linear values in
-    [0, 1], made bicubic (clamped to [0, 1]) by ``weight`` (B, 1, H, W) in [0, 1]: where it is
-    0 the result is ``warped`` itself. All-zero rows of the batch skip the cubic warp."""
-    rows = weight.flatten(1).amax(1) > 0
-    if not bool(rows.any()):
-        return warped
-    if bool(rows.all()):  # no copies of the rows
-        return torch.lerp(warped, backward_warp(image, flow, mode="bicubic").clamp_(0.0, 1.0),
-                          weight)
-    idx = rows.nonzero().squeeze(1)
-    cubic = backward_warp(image[idx], flow[idx], mode="bicubic").clamp_(0.0, 1.0)
-    return warped.index_add(0, idx, weight[idx] * (cubic - warped[idx]))
 
 
 def resize_flow(flow: Tensor, size: tuple[int, int]) -> Tensor:

@@ -1,0 +1,90 @@
+"""The sharp warps where a bright reference clips (:mod:`hdrnet.models.sharp`)."""
+
+import torch
+from conftest import TINY
+from torch.autograd import gradcheck
+
+from hdrnet.models import HDRNet, backward_warp
+from hdrnet.models.inputs import Ablation, Flows, Frames
+from hdrnet.models.occlusion import warp_agreement
+from hdrnet.models.sharp import SHARP_CODES, clipped_weight, sharpen_clipped
+from hdrnet.photometry import CANONICAL
+
+
+def _pair(b: int = 3, h: int = 16, w: int = 24, seed: int = 0):
+    g = torch.Generator().manual_seed(seed)
+    img_a = torch.rand(b, 3, h, w, generator=g)
+    img_b = (img_a + 0.02 * torch.randn(b, 3, h, w, generator=g)).clamp(0, 1)  # nearly alike
+    flow_a = 3 * torch.rand(b, 2, h, w, generator=g) - 1.5
+    flow_b = flow_a + 0.1 * torch.randn(b, 2, h, w, generator=g)
+    return img_a, img_b, flow_a, flow_b
+
+
+def test_sharpen_clipped_is_the_whole_frame_cubic_warp_blended_by_weight_and_agreement():
+    """Per pixel: the bilinear warp where the weight is 0, else the bilinear warp moved towards
+    the clamped bicubic one by the weight times the two bilinear warps' agreement, exactly as
+    whole-frame warps would give; a row of zeros is the input itself."""
+    img_a, img_b, flow_a, flow_b = _pair()
+    lin_a, lin_b = backward_warp(img_a, flow_a), backward_warp(img_b, flow_b)
+    weight = torch.zeros(3, 1, 16, 24)
+    weight[0] = 1.0
+    weight[1, ..., :12] = torch.rand(1, 16, 12, generator=torch.Generator().manual_seed(1))
+    out_a, out_b = sharpen_clipped(lin_a, lin_b, img_a, img_b, flow_a, flow_b, weight)
+    s = weight * warp_agreement(CANONICAL.forward(lin_a), CANONICAL.forward(lin_b))
+    assert s[0].mean() > 0.1  # the warps do agree in places
+    for out, lin, img, flow in ((out_a, lin_a, img_a, flow_a), (out_b, lin_b, img_b, flow_b)):
+        cubic = backward_warp(img, flow, mode="bicubic").clamp(0, 1)
+        assert not torch.allclose(cubic, lin, atol=1e-3)
+        torch.testing.assert_close(out, lin + s * (cubic - lin), atol=1e-5, rtol=0)
+        assert torch.equal(out[1, ..., 12:], lin[1, ..., 12:]) and torch.equal(out[2], lin[2])
+    still = sharpen_clipped(lin_a, lin_b, img_a, img_b, flow_a, flow_b, torch.zeros_like(weight))
+    assert still[0] is lin_a and still[1] is lin_b
+
+
+def test_sharpen_clipped_is_differentiable():
+    img_a, img_b, flow_a, flow_b = (x[:1, :, :5, :6].double() for x in _pair())
+    flow_a, flow_b = flow_a * 0.3 + 0.25, flow_b * 0.3 + 0.25  # inside, off integer positions
+    weight = torch.zeros(1, 1, 5, 6, dtype=torch.float64)
+    weight[..., 1:4, 1:5] = 0.7
+
+    def f(ia, fa):
+        wa, wb = backward_warp(ia, fa), backward_warp(img_b, flow_b)
+        return sharpen_clipped(wa, wb, ia, img_b, fa, flow_b, weight)[0]
+
+    assert gradcheck(f, (img_a.clone().requires_grad_(), flow_a.clone().requires_grad_()))
+
+
+def test_the_clipped_weight_rises_over_the_sharp_codes_of_the_brightest_channel():
+    lo, hi = SHARP_CODES
+    codes = torch.tensor([0.5, lo, (lo + hi) / 2, hi, 1.0])
+    ref = torch.zeros(1, 3, 1, 5)
+    ref[0, 1, 0] = CANONICAL.inverse(codes)  # one channel carries it
+    torch.testing.assert_close(clipped_weight(ref)[0, 0, 0], torch.tensor([0.0, 0.0, 0.5, 1.0, 1.0]),
+                               atol=1e-5, rtol=0)
+
+
+def test_the_sharp_warp_acts_only_where_a_bright_reference_clips_and_the_warps_agree():
+    """Bicubic warps replace bilinear ones only where the reference is bright and clipped
+    (its max channel's code above SHARP_CODES[0]) and its darker neighbours' warps agree; a
+    dark reference's window is left exactly as it was."""
+    net = HDRNet(**TINY)
+    g = torch.Generator().manual_seed(5)
+    scene = torch.rand(1, 1, 3, 32, 48, generator=g)  # codes of a static textured scene
+    half = torch.zeros(1, 3, 2, 32, 48)
+    half[:, :, 0] = 0.5  # the neighbours' content half a pixel to the right
+    flows = Flows(half, -half)
+    with torch.no_grad():
+        for ev, clips in (([-2.0, 1.0, -2.0], True), ([1.0, -2.0, 1.0], False)):
+            ev = torch.tensor([ev])
+            lin = (scene.pow(2.2) * torch.exp2(ev - ev.max()).view(1, 3, 1, 1, 1)).clamp(0, 1)
+            frames = Frames(None, lin.expand(1, 3, 3, 32, 48).contiguous(), ev)
+            on = net(frames, flows)
+            off = net(frames, flows, ablation=Ablation(sharp_warp=False))
+            if not clips:
+                assert torch.equal(on["hdr"], off["hdr"])
+                continue
+            moved = (on["warped"] - off["warped"]).abs().amax((0, 1, 2, 3))  # [H, W]
+            bright = scene[0, 0].amax(0) > SHARP_CODES[0]
+            assert moved[~bright].max() < 1e-6  # nothing moves where the reference is well exposed
+            assert moved[bright].max() > 1e-3
+            assert not torch.equal(on["hdr"], off["hdr"])
