@@ -61,22 +61,17 @@ class HDRNet(nn.Module):
         num_exposures: K, the length of the exposure cycle (2 or 3).
         flow_scale: the flow CNN runs at 1/flow_scale of the frame (power of two).
         exposure_matched: True feeds the flow CNN the darker frame gain-matched to the brighter
-            one's EV (the standard of current HDR video methods); False feeds raw codes, as the
-            seed's CNN-only flow does.
-        feature_channels, fusion_channels, max_displacement: flow CNN sizes
-            (see :class:`MultiExposureFlowNet`).
-        head_scale, head_channels: refinement and merge heads' resolution (1/head_scale) and
-            U-Net widths.
+            one's EV (as current HDR video methods do); False the raw codes, as the seed's does.
+        feature_channels, fusion_channels, max_displacement: flow CNN sizes (:class:`MultiExposureFlowNet`).
+        head_scale, head_channels: the heads' resolution (1/head_scale) and U-Net widths.
         occlusion_fixing: fill occluded warps from the other neighbour.
         unseen_fill: where the reference is clipped after exposure matching (its flows are
             guesses there), take its flows from the flow between the two same-exposure
             neighbours of each missing exposure (:mod:`hdrnet.models.unseen`).
-        refinement: use the learned refinement head; False reconstructs the missing exposure
-            with its prior alone (visibility-weighted warps).
+        refinement: use the learned refinement head (False: its prior, visibility-weighted warps).
         coarse_hypothesis: also run the flow CNN at half its resolution (twice its reach, for
             large motion) and keep, per pixel, the flow whose warp matches better
-            (:mod:`hdrnet.models.hypotheses`); no parameters, so any weights run with or
-            without it.
+            (:mod:`hdrnet.models.hypotheses`); no parameters (any weights run with or without it).
         local_search: refine the flow by block matching within ±2 px, coarse to fine, and
             densify it (:func:`hdrnet.models.hypotheses.refine_flows`); no parameters.
         global_motion: homographies fitted to the flows as hypotheses (:mod:`hdrnet.models.global_motion`):
@@ -85,8 +80,9 @@ class HDRNet(nn.Module):
             whole frame where the two darker neighbours agree better with it; no parameters.
 
     These are the network's configuration (saved with its weights); a call switches parts off
-    for itself with ``forward(..., ablation=Ablation(...))``, the learned merge included, and
-    runs at coarser resolution with ``scales=Scales(...)``. No call changes the network.
+    for itself with ``forward(..., ablation=Ablation(...))``, the learned merge and the sharp
+    warps (:mod:`hdrnet.models.sharp`) included, and runs at coarser resolution with
+    ``scales=Scales(...)``. No call changes the network.
 
     Shape:
         forward(Frames(ldr (B, N, 3, H, W) codes, lin (B, N, 3, H, W) linear, ev (B, N)))
@@ -461,12 +457,11 @@ class HDRNet(nn.Module):
         warp_a, occ_a = warp_with_mask(grp(lin, ia), fa, fa_back, grid, tol)
         warp_b, occ_b = warp_with_mask(grp(lin, ib), fb, fb_back, grid, tol)
         if ablation.sharp_warp and any_darker:  # bicubic where a bright reference clips
-            sharp = rep(clipped_weight(ref)) * darker.view(-1, 1, 1, 1)
             warp_a, warp_b = sharpen_clipped(warp_a, warp_b, grp(lin, ia), grp(lin, ib), fa, fb,
-                                             sharp)
+                                             rep(clipped_weight(ref)) * darker.view(-1, 1, 1, 1))
         if self.occlusion_fixing and ablation.occlusion_fixing:
             warp_a, warp_b = fill_occlusions(warp_a, warp_b, occ_a, occ_b)
-        else:
+        else:  # nothing is occluded for the heads either
             occ_a, occ_b = torch.zeros_like(occ_a), torch.zeros_like(occ_b)
         ref_lin = rep(ref)
         gain = torch.exp2(ev_k - ev_ref.repeat(k)).view(-1, 1, 1, 1)
