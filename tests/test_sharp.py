@@ -1,10 +1,12 @@
-"""The sharp warps where a bright reference clips (:mod:`hdrnet.models.sharp`)."""
+"""Where a bright reference clips: the sharp warps (:mod:`hdrnet.models.sharp`) and the
+warps' mean (:func:`hdrnet.models.candidates.mean_where_clipped`)."""
 
 import torch
 from conftest import TINY
 from torch.autograd import gradcheck
 
 from hdrnet.models import HDRNet, backward_warp
+from hdrnet.models.candidates import CLIPPED_MEAN_CODES, mean_where_clipped
 from hdrnet.models.inputs import Ablation, Flows, Frames
 from hdrnet.models.occlusion import warp_agreement
 from hdrnet.models.sharp import SHARP_CODES, clipped_weight, sharpen_clipped
@@ -88,3 +90,68 @@ def test_the_sharp_warp_acts_only_where_a_bright_reference_clips_and_the_warps_a
             assert moved[~bright].max() < 1e-6  # nothing moves where the reference is well exposed
             assert moved[bright].max() > 1e-3
             assert not torch.equal(on["hdr"], off["hdr"])
+
+
+def _clipped_window(ev_ref: float = 1.0):
+    """One 2-exposure merge's inputs: a reference fully clipped on the right half, and two warps
+    of the darker exposure (EV -2) that agree on the left 3/4 and differ on the rest."""
+    g = torch.Generator().manual_seed(2)
+    ref = torch.rand(1, 3, 8, 16, generator=g) * 0.5
+    ref[..., 8:] = 1.0
+    lin_a = 0.1 + 0.5 * torch.rand(1, 3, 8, 16, generator=g)
+    lin_b = lin_a.clone()
+    lin_b[..., 12:] = (lin_b[..., 12:] + 0.3).clamp(0, 1)  # a misaligned warp there
+    code_a, code_b = CANONICAL.forward(lin_a)[:, None], CANONICAL.forward(lin_b)[:, None]
+    occ = torch.zeros(1, 1, 1, 8, 16)
+    return ref, torch.tensor([ev_ref]), [lin_a], [lin_b], code_a, code_b, occ, torch.tensor([[-2.0]])
+
+
+def test_the_merge_takes_the_darker_warps_mean_where_the_reference_clips_and_they_agree():
+    ref, ev_ref, lin_a, lin_b, code_a, code_b, occ, ev_k = _clipped_window()
+    hdr = torch.full((1, 3, 8, 16), 7.0)  # the learned merge's result, say
+    out = mean_where_clipped(hdr, CANONICAL.forward(ref), ev_ref, lin_a, lin_b, code_a, code_b,
+                             occ, occ, ev_k)
+    mean = 0.5 * (lin_a[0] + lin_b[0]) * 4.0  # EV -2 -> EV-0 units
+    torch.testing.assert_close(out[..., 8:12], mean[..., 8:12], atol=1e-5, rtol=0)
+    assert torch.equal(out[..., :8], hdr[..., :8])  # the reference is well exposed there
+    assert (out[..., 12:] - 7.0).abs().max() < 1e-3  # the warps disagree there
+    occluded = occ.clone()
+    occluded[..., 8:10] = 1.0
+    out = mean_where_clipped(hdr, CANONICAL.forward(ref), ev_ref, lin_a, lin_b, code_a, code_b,
+                             occluded, occ, ev_k)
+    assert torch.equal(out[..., 8:10], hdr[..., 8:10])  # an occluded warp is not averaged in
+
+
+def test_the_warps_mean_leaves_a_dark_reference_and_an_unclipped_one_alone():
+    ref, _, lin_a, lin_b, code_a, code_b, occ, _ = _clipped_window()
+    hdr = torch.full((1, 3, 8, 16), 7.0)
+    brighter = mean_where_clipped(hdr, CANONICAL.forward(ref), torch.tensor([-2.0]), lin_a,
+                                  lin_b, code_a, code_b, occ, occ, torch.tensor([[1.0]]))
+    assert brighter is hdr
+    ref[..., 8:] = 0.5
+    assert mean_where_clipped(hdr, CANONICAL.forward(ref), torch.tensor([1.0]), lin_a, lin_b,
+                              code_a, code_b, occ, occ, torch.tensor([[-2.0]])) is hdr
+
+
+def test_the_network_takes_the_warps_mean_only_where_a_bright_reference_clips():
+    torch.manual_seed(0)
+    net = HDRNet(**TINY)
+    for p in net.merge.parameters():  # a merge head that does not give the mean by itself
+        torch.nn.init.normal_(p, std=0.05)
+    g = torch.Generator().manual_seed(6)
+    scene = torch.rand(1, 1, 3, 32, 48, generator=g) * 1.6  # linear radiance, EV-0 units
+    ev = torch.tensor([[-2.0, 1.0, -2.0]])
+    lin = (scene * torch.exp2(ev).view(1, 3, 1, 1, 1)).clamp(0, 1)
+    zero = torch.zeros(1, 3, 2, 32, 48)
+    with torch.no_grad():
+        on = net(Frames(None, lin, ev), Flows(zero, zero))["hdr"]
+        off = net(Frames(None, lin, ev), Flows(zero, zero),
+                  ablation=Ablation(clipped_mean=False))["hdr"]
+    clipped = CANONICAL.forward(lin[0, 1].amax(0)) > CLIPPED_MEAN_CODES[0]
+    moved = (on - off).abs().amax((0, 1))
+    assert clipped.float().mean() > 0.1 and (moved[~clipped] == 0).all()
+    # where the reference is fully clipped, the result is the dark frames' own radiance (up to
+    # the soft occlusion masks' 0.7 % of a consistent pixel), which the learned merge is not
+    full = CANONICAL.forward(lin[0, 1].amin(0)) > CLIPPED_MEAN_CODES[1]
+    err_on, err_off = ((x[0][:, full] - lin[0, 0][:, full] * 4.0).abs().mean() for x in (on, off))
+    assert err_off > 0.003 and err_on < 0.05 * err_off

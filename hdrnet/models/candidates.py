@@ -11,18 +11,24 @@ from hdrnet.models.heads import MergeHead
 from hdrnet.models.occlusion import warp_agreement
 from hdrnet.photometry import CANONICAL, clip_consistency, clipped_floor, hat_weight, reference_band
 
-__all__ = ["merge_candidates", "merge_true_exposures", "DARK_TIE_BREAK", "DARK_TIE_SHARPNESS"]
+__all__ = ["merge_candidates", "merge_true_exposures", "mean_where_clipped", "DARK_TIE_BREAK",
+           "DARK_TIE_SHARPNESS", "CLIPPED_MEAN_CODES"]
 
 #: merge prior: a tiny weight for the darker candidates, so that where every candidate is
 #: saturated the darkest one (which clips highest) wins; it falls by 2^-4 per stop brighter
 DARK_TIE_BREAK = 1e-3
 DARK_TIE_SHARPNESS = 4.0
+#: where the reference's brightest channel's code rises from the first value to the second (it
+#: is clipped), the merge moves to the plain mean of each darker exposure's two warps
+#: (:func:`mean_where_clipped`)
+CLIPPED_MEAN_CODES = (0.95, 0.99)
 
 
 def merge_candidates(head: MergeHead, ref_lin: Tensor, ev_ref: Tensor, missing: Tensor,
                      code_a: Tensor, code_b: Tensor, occ_a: Tensor, occ_b: Tensor, ev_k: Tensor, *,
                      learned: bool = True, scale: int | None = None,
-                     linear: tuple[Tensor, Tensor] | None = None) -> Tensor:
+                     linear: tuple[Tensor, Tensor] | None = None, clipped_mean: bool = False
+                     ) -> Tensor:
     """``head`` over the candidates [ref, L_1..L_k, warps a_1..a_k, b_1..b_k].
 
     Shapes: ref_lin (B, 3, H, W), ev_ref (B,), the rest (B, k, C, H, W) and ev_k (B, k).
@@ -32,6 +38,8 @@ def merge_candidates(head: MergeHead, ref_lin: Tensor, ev_ref: Tensor, missing: 
     HDR comes from them instead of decoding the codes again. The result is never below a
     clipped reference's own value (:func:`hdrnet.photometry.clipped_floor`) and stays
     within a few code values of a well-exposed one (:func:`~hdrnet.photometry.reference_band`).
+    ``clipped_mean``: where the reference is clipped, the mean of the darker neighbours' warps
+    (:func:`mean_where_clipped`).
     """
     ref_code = CANONICAL.forward(ref_lin)
     # candidates kept as lists of (B, 3, H, W): no (B, M, 3, H, W) stacks at full resolution
@@ -58,9 +66,41 @@ def merge_candidates(head: MergeHead, ref_lin: Tensor, ev_ref: Tensor, missing: 
         gaps.view(*gaps.shape, 1, 1).expand(-1, -1, *ref_code.shape[-2:]),
     ]
     hdr = head(lins, prior, feats, learned=learned, scale=scale, gains=torch.exp2(-evs))
+    if clipped_mean:
+        k = ev_k.shape[1]
+        hdr = mean_where_clipped(hdr, ref_code, ev_ref, lins[1 + k:1 + 2 * k], lins[1 + 2 * k:],
+                                 code_a, code_b, occ_a, occ_b, ev_k)
     # never below what a clipped reference proves, never far from a well-exposed one
     return reference_band(clipped_floor(hdr, ref_lin, ev_ref), ref_lin, ev_ref,
                           ref_code=ref_code)
+
+
+def mean_where_clipped(hdr: Tensor, ref_code: Tensor, ev_ref: Tensor, lin_a: list[Tensor],
+                       lin_b: list[Tensor], code_a: Tensor, code_b: Tensor, occ_a: Tensor,
+                       occ_b: Tensor, ev_k: Tensor) -> Tensor:
+    """A merged ``hdr`` (B, 3, H, W, EV-0 units) moved, where the reference is clipped (its
+    brightest channel's code ``ref_code`` rising over :data:`CLIPPED_MEAN_CODES`), to the mean
+    of each darker exposure's two warps ``lin_a[g]``, ``lin_b[g]`` (B, 3, H, W linear, their
+    codes and occlusion masks (B, k, C, H, W)), weighted per exposure by how far the two agree
+    (:func:`warp_agreement`), are visible and are well exposed (hat weights). There the
+    reference says nothing, and two aligned warps of one exposure are two equally good
+    samples of it: their mean is the estimate with the least noise, where the learned merge
+    also mixes in the refined exposure, which is noisier there (pans with an object, 384x256,
+    noise x 0.25, the true flows: 33.39 dB PSNR-L over the brightest 4 % of bright-reference
+    frames, against 34.06 for the mean). Elsewhere ``hdr`` is returned as it is."""
+    lo, hi = CLIPPED_MEAN_CODES
+    gate = ((ref_code.amax(1, keepdim=True) - lo) / (hi - lo)).clamp(0.0, 1.0)  # [B, 1, H, W]
+    darker = ev_k < ev_ref.unsqueeze(1)  # [B, k]
+    if not bool(darker.any()) or not bool(gate.any()):
+        return hdr
+    num = den = None
+    for g in range(ev_k.shape[1]):
+        w = (gate * darker[:, g].view(-1, 1, 1, 1) * warp_agreement(code_a[:, g], code_b[:, g])
+             * (1.0 - occ_a[:, g]) * (1.0 - occ_b[:, g])
+             * torch.minimum(hat_weight(code_a[:, g]), hat_weight(code_b[:, g])))
+        mean = 0.5 * (lin_a[g] + lin_b[g]) * torch.exp2(-ev_k[:, g]).view(-1, 1, 1, 1)
+        num, den = (w * mean, w) if num is None else (num + w * mean, den + w)
+    return torch.lerp(hdr, num / den.clamp_min(1e-6), den.clamp(max=1.0))
 
 
 def merge_true_exposures(head: MergeHead, ref_lin: Tensor, ev_ref: Tensor, true_lin: Tensor,

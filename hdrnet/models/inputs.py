@@ -208,6 +208,9 @@ class Ablation:
         sharp_warp: where a bright reference is clipped, its darker neighbours are warped
             bicubically (off: bilinearly everywhere, as the network was trained): see
             :mod:`hdrnet.models.sharp`.
+        clipped_mean: where a bright reference is clipped, the merge moves to the mean of each
+            darker exposure's two warps where they agree
+            (:func:`hdrnet.models.candidates.mean_where_clipped`).
     """
 
     unseen_fill: bool = True
@@ -223,3 +226,4 @@ class Ablation:
     finer_grid: bool = True
     global_motion: bool = True
     sharp_warp: bool = True
+    clipped_mean: bool = True

@@ -480,7 +480,7 @@ class HDRNet(nn.Module):
         hdr = self.merge_candidates(ref, ev_ref, per_group(missing), per_group(code_a),
                                     per_group(code_b), per_group(occ_a), per_group(occ_b),
                                     per_group(ev_k), learned=ablation.learned_merge,
-                                    scale=self.merge.scale * scales.heads,
+                                    scale=self.merge.scale * scales.heads, clipped_mean=ablation.clipped_mean,
                                     linear=(per_group(warp_a), per_group(warp_b)))
         if not intermediates:
             return {"hdr": hdr}
