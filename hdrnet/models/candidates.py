@@ -85,9 +85,9 @@ def mean_where_clipped(hdr: Tensor, ref_code: Tensor, ev_ref: Tensor, lin_a: lis
     (:func:`warp_agreement`), are visible and are well exposed (hat weights). There the
     reference says nothing, and two aligned warps of one exposure are two equally good
     samples of it: their mean is the estimate with the least noise, where the learned merge
-    also mixes in the refined exposure, which is noisier there (pans with an object, 384x256,
-    noise x 0.25, the true flows: 33.39 dB PSNR-L over the brightest 4 % of bright-reference
-    frames, against 34.06 for the mean). Elsewhere ``hdr`` is returned as it is."""
+    also mixes in the refined exposure, which is noisier there. Elsewhere ``hdr`` is returned
+    as it is. quality.py's ``no_clipped_mean`` row is the merge without it (docs/
+    quality_history.md, "The darker warps' mean where a bright reference is clipped")."""
     lo, hi = CLIPPED_MEAN_CODES
     gate = ((ref_code.amax(1, keepdim=True) - lo) / (hi - lo)).clamp(0.0, 1.0)  # [B, 1, H, W]
     darker = ev_k < ev_ref.unsqueeze(1)  # [B, k]
