@@ -61,6 +61,8 @@ def main() -> None:
     import hdrnet.models.global_motion as global_motion
     for name in ("align_homography", "motion_trust"):
         timed(global_motion, name)
+    import hdrnet.models.candidates as candidates
+    timed(candidates, "mean_where_clipped")
     net = rec.net
     for name in ("pair_flows", "_flow_pyramid", "merge_candidates", "reconstruct",
                  "window_motions"):

@@ -88,10 +88,12 @@ def mean_where_clipped(hdr: Tensor, ref_code: Tensor, ev_ref: Tensor, lin_a: lis
     also mixes in the refined exposure, which is noisier there. Elsewhere ``hdr`` is returned
     as it is. quality.py's ``no_clipped_mean`` row is the merge without it (docs/
     quality_history.md, "The darker warps' mean where a bright reference is clipped")."""
+    darker = ev_k < ev_ref.unsqueeze(1)  # [B, k]
+    if not bool(darker.any()):
+        return hdr
     lo, hi = CLIPPED_MEAN_CODES
     gate = ((ref_code.amax(1, keepdim=True) - lo) / (hi - lo)).clamp(0.0, 1.0)  # [B, 1, H, W]
-    darker = ev_k < ev_ref.unsqueeze(1)  # [B, k]
-    if not bool(darker.any()) or not bool(gate.any()):
+    if not bool(gate.any()):
         return hdr
     num = den = None
     for g in range(ev_k.shape[1]):
