@@ -50,8 +50,8 @@ def merge_candidates(head: MergeHead, ref_lin: Tensor, ev_ref: Tensor, missing: 
     else:  # no code -> linear round trip for the values that are linear already
         lins = [ref_lin, *(CANONICAL.inverse(m) for m in missing.unbind(1)),
                 *linear[0].unbind(1), *linear[1].unbind(1)]
-    seen = (clip_consistency(ref_lin, torch.exp2(ev_k - ev_ref.unsqueeze(1)))  # [B, k, 1, H, W]
-            * warp_agreement(code_a, code_b))  # a ghost in one warp: neither is trusted
+    agree = warp_agreement(code_a, code_b)  # a ghost in one warp: neither is trusted
+    seen = clip_consistency(ref_lin, torch.exp2(ev_k - ev_ref.unsqueeze(1))) * agree  # [B, k, 1, H, W]
     vis = torch.cat([torch.ones_like(occ_a[:, :1]), torch.ones_like(occ_a),
                      (1.0 - occ_a) * seen, (1.0 - occ_b) * seen], 1).squeeze(2)
     darkness = torch.exp2(-DARK_TIE_SHARPNESS * (evs - evs.amin(1, keepdim=True)))
@@ -69,7 +69,7 @@ def merge_candidates(head: MergeHead, ref_lin: Tensor, ev_ref: Tensor, missing: 
     if clipped_mean:
         k = ev_k.shape[1]
         hdr = mean_where_clipped(hdr, ref_code, ev_ref, lins[1 + k:1 + 2 * k], lins[1 + 2 * k:],
-                                 code_a, code_b, occ_a, occ_b, ev_k)
+                                 code_a, code_b, occ_a, occ_b, ev_k, agree=agree)
     # never below what a clipped reference proves, never far from a well-exposed one
     return reference_band(clipped_floor(hdr, ref_lin, ev_ref), ref_lin, ev_ref,
                           ref_code=ref_code)
@@ -77,7 +77,7 @@ def merge_candidates(head: MergeHead, ref_lin: Tensor, ev_ref: Tensor, missing: 
 
 def mean_where_clipped(hdr: Tensor, ref_code: Tensor, ev_ref: Tensor, lin_a: list[Tensor],
                        lin_b: list[Tensor], code_a: Tensor, code_b: Tensor, occ_a: Tensor,
-                       occ_b: Tensor, ev_k: Tensor) -> Tensor:
+                       occ_b: Tensor, ev_k: Tensor, agree: Tensor | None = None) -> Tensor:
     """A merged ``hdr`` (B, 3, H, W, EV-0 units) moved, where the reference is clipped (its
     brightest channel's code ``ref_code`` rising over :data:`CLIPPED_MEAN_CODES`), to the mean
     of each darker exposure's two warps ``lin_a[g]``, ``lin_b[g]`` (B, 3, H, W linear, their
@@ -87,7 +87,8 @@ def mean_where_clipped(hdr: Tensor, ref_code: Tensor, ev_ref: Tensor, lin_a: lis
     samples of it: their mean is the estimate with the least noise, where the learned merge
     also mixes in the refined exposure, which is noisier there. Elsewhere ``hdr`` is returned
     as it is. quality.py's ``no_clipped_mean`` row is the merge without it (docs/
-    quality_history.md, "The darker warps' mean where a bright reference is clipped")."""
+    quality_history.md, "The darker warps' mean where a bright reference is clipped").
+    ``agree``: ``warp_agreement(code_a, code_b)`` (B, k, 1, H, W), if the caller has it."""
     darker = ev_k < ev_ref.unsqueeze(1)  # [B, k]
     if not bool(darker.any()):
         return hdr
@@ -95,9 +96,10 @@ def mean_where_clipped(hdr: Tensor, ref_code: Tensor, ev_ref: Tensor, lin_a: lis
     gate = ((ref_code.amax(1, keepdim=True) - lo) / (hi - lo)).clamp(0.0, 1.0)  # [B, 1, H, W]
     if not bool(gate.any()):
         return hdr
+    agree = warp_agreement(code_a, code_b) if agree is None else agree
     num = den = None
     for g in range(ev_k.shape[1]):
-        w = (gate * darker[:, g].view(-1, 1, 1, 1) * warp_agreement(code_a[:, g], code_b[:, g])
+        w = (gate * darker[:, g].view(-1, 1, 1, 1) * agree[:, g]
              * (1.0 - occ_a[:, g]) * (1.0 - occ_b[:, g])
              * torch.minimum(hat_weight(code_a[:, g]), hat_weight(code_b[:, g])))
         mean = 0.5 * (lin_a[g] + lin_b[g]) * torch.exp2(-ev_k[:, g]).view(-1, 1, 1, 1)
