@@ -226,14 +226,14 @@ def test_gradcheck_merge_head(learned: bool) -> None:
 
 
 # ============================================================================ merge identity
-def _reconstruct(net: HDRNet, ldr, ev, lin, flow_ref_to, flow_to_ref) -> dict:
+def _reconstruct(net: HDRNet, ldr, ev, lin, flow_ref_to, flow_to_ref, **kwargs) -> dict:
     """:meth:`HDRNet.reconstruct` with the given flows, whichever way it takes its inputs."""
     try:
         from hdrnet.models.inputs import Flows, Frames
     except ImportError:  # reconstruct(ldr, ev, lin, flow_ref_to, flow_to_ref)
         return net.reconstruct(ldr, ev, lin, flow_ref_to, flow_to_ref)
     return net.reconstruct(Frames(ldr=ldr, lin=lin, ev=ev),
-                           Flows(ref_to=flow_ref_to, to_ref=flow_to_ref))
+                           Flows(ref_to=flow_ref_to, to_ref=flow_to_ref), **kwargs)
 
 
 def _classical(codes: torch.Tensor, evs: torch.Tensor, vis: torch.Tensor) -> torch.Tensor:
@@ -248,7 +248,12 @@ def _classical(codes: torch.Tensor, evs: torch.Tensor, vis: torch.Tensor) -> tor
 def test_untrained_hdrnet_with_zero_flow_is_the_classical_merge(ev_ref: float) -> None:
     """Zero flow, a static scene (both neighbours the same frame): the warps are the
     neighbours, the missing exposure is them, and the untrained merge head is the classical
-    weighted merge of the candidates [reference, missing, warp a, warp b]."""
+    weighted merge of the candidates [reference, missing, warp a, warp b]. (Where a bright
+    reference clips, the network then moves to the darker warps' mean, which this merge is
+    not: the identity is of the merge without that step, which moves only those pixels.)"""
+    from hdrnet.models.candidates import CLIPPED_MEAN_CODES
+    from hdrnet.models.inputs import Ablation
+
     net = HDRNet(num_exposures=2, feature_channels=(4, 4, 4), fusion_channels=(4, 4),
                  head_channels=(4, 4, 4)).eval()
     ev_nb = 1.0 if ev_ref < 0 else -2.0
@@ -258,7 +263,14 @@ def test_untrained_hdrnet_with_zero_flow_is_the_classical_merge(ev_ref: float) -
     ldr = CANONICAL.forward(lin)
     zero = torch.zeros(1, 3, 2, 32, 32)
     with torch.no_grad():
-        out = _reconstruct(net, ldr, evs, lin, zero, zero)
+        out = _reconstruct(net, ldr, evs, lin, zero, zero, ablation=Ablation(clipped_mean=False))
+        with_mean = _reconstruct(net, ldr, evs, lin, zero, zero)["hdr"]
+    clipped = CANONICAL.forward(lin[:, 1]).amax(1, keepdim=True) > CLIPPED_MEAN_CODES[0]
+    assert torch.equal(with_mean * ~clipped, out["hdr"] * ~clipped)
+    if ev_ref < ev_nb:  # a dark reference: nothing moves
+        assert torch.equal(with_mean, out["hdr"])
+    else:  # where the bright reference clips, the mean does move the result
+        assert bool(clipped.any()) and not torch.equal(with_mean, out["hdr"])
     nb_code = CANONICAL.forward(lin[:, 0])
     warped, occ, missing = out["warped"], out["occlusion"], out["missing"]
     # kornia's zero-flow resampling is exact to float32 rounding of its normalised grid
