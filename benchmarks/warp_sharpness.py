@@ -21,21 +21,15 @@ from quality import BENCH_SEED, pan_rates
 
 from hdrnet.data.datasets import PanningHDRVideoDataset
 from hdrnet.data.synthetic import SceneConfig
-from hdrnet.metrics import BRIGHTEST_FRACTION
+from hdrnet.metrics import BRIGHTEST_FRACTION, psnr_l_brightest
 from hdrnet.models.warp import backward_warp
-from hdrnet.photometry import normalize_hdr
 
 
 def brightest_psnr(pred: torch.Tensor, sample: dict, visible: torch.Tensor) -> float:
-    """PSNR-L of ``pred`` (3, H, W, EV-0 units) over the ground truth's brightest pixels
-    that are ``visible`` (H, W) in both neighbours."""
-    ev_min = float(sample["ev"].min())
-    a, b = normalize_hdr(pred, ev_min), normalize_hdr(sample["hdr"], ev_min)
-    key = b.amax(0).flatten()
-    idx = key.topk(int(round(BRIGHTEST_FRACTION * key.numel()))).indices
-    err = (a - b).pow(2).mean(0).flatten()[idx]
-    keep = visible.flatten()[idx]
-    return float(-10 * torch.log10((err * keep).sum() / keep.sum().clamp_min(1)))
+    """:func:`~hdrnet.metrics.psnr_l_brightest` of ``pred`` (3, H, W, EV-0 units) over the
+    ground truth's brightest pixels that are ``visible`` (H, W) in both neighbours."""
+    return float(psnr_l_brightest(pred[None], sample["hdr"][None], float(sample["ev"].min()),
+                                  weight=visible[None, None]))
 
 
 def main() -> None:

@@ -65,11 +65,18 @@ BRIGHTEST_FRACTION = 0.04
 
 
 def psnr_l_brightest(pred: Tensor, target: Tensor, ev_min: Tensor | float,
-                     fraction: float = BRIGHTEST_FRACTION) -> Tensor:
-    """PSNR-L over the ``fraction`` brightest pixels of the target (by max channel), (B,)."""
+                     fraction: float = BRIGHTEST_FRACTION, weight: Tensor | None = None) -> Tensor:
+    """PSNR-L over the ``fraction`` brightest pixels of the target (by max channel), (B,).
+    ``weight`` (B, 1, H, W): those pixels' squared errors averaged with these weights (e.g.
+    1 where a pixel is visible, 0 where it is not)."""
     a, b = normalize_hdr(pred, ev_min), normalize_hdr(target, ev_min)
     key = b.amax(1).flatten(1)  # [B, H*W]
     count = max(1, int(round(fraction * key.shape[1])))
     idx = key.topk(count, dim=1).indices  # [B, count]
     err = (a - b).pow(2).mean(1).flatten(1).gather(1, idx)
-    return -10.0 * torch.log10(err.mean(1).clamp_min(_MSE_FLOOR))
+    if weight is None:
+        mse = err.mean(1)
+    else:
+        w = weight.flatten(1).gather(1, idx)
+        mse = (err * w).sum(1) / w.sum(1).clamp_min(1e-12)
+    return -10.0 * torch.log10(mse.clamp_min(_MSE_FLOOR))

@@ -475,3 +475,19 @@ def test_oracle_merge_trains_the_merge_head_alone_on_the_true_exposures():
         module.training_step({k: v for k, v in batch.items() if k != "oracle_lin"}, 0)
     with pytest.raises(ValueError, match="leaves nothing to train"):
         HDRVideoModule(tiny_net(), oracle_merge=True, frozen=["merge"])
+
+
+def test_psnr_l_brightest_weights_leave_out_the_pixels_they_zero():
+    """Weights of one are the plain score; a zero weight drops its pixel's error (here the only
+    wrong pixel among the brightest, so the rest score the floor)."""
+    from hdrnet.metrics import psnr_l_brightest
+
+    target = torch.linspace(0.0, 1.0, 100).view(1, 1, 10, 10).expand(1, 3, 10, 10).contiguous()
+    pred = target.clone()
+    pred[..., 9, 9] = 0.5  # the brightest pixel, wrong
+    plain = psnr_l_brightest(pred, target, 0.0)
+    torch.testing.assert_close(psnr_l_brightest(pred, target, 0.0, weight=torch.ones(1, 1, 10, 10)),
+                               plain)
+    weight = torch.ones(1, 1, 10, 10)
+    weight[..., 9, 9] = 0.0
+    assert psnr_l_brightest(pred, target, 0.0, weight=weight) > plain + 30
