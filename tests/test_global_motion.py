@@ -15,10 +15,12 @@ from hdrnet.models.global_motion import (
     fill_global_motion,
     fit_homography,
     fit_motions,
+    halfway_pair,
     motion_trust,
 )
 from hdrnet.models.homography import (
     constant_velocity,
+    halfway_homography,
     inverse_homography,
     largest_displacement,
     motion_field,
@@ -505,3 +507,81 @@ def test_the_best_start_is_the_candidate_whose_warp_matches() -> None:
     close[0, 0, 2] += 0.02  # a fiftieth of a pixel off: about the same cost
     assert torch.equal(best_start(src, dst, [close, hom], torch.ones(1, 1, h, w), margin=0.05),
                        close)
+
+
+def test_the_halfway_motion_is_the_square_root_of_a_turn() -> None:
+    half = halfway_homography(_turning_camera(0.2, 100.0, (63.5, 47.5)))
+    torch.testing.assert_close(half, _turning_camera(0.1, 100.0, (63.5, 47.5)), atol=1e-5,
+                               rtol=0)
+    twice = half @ half
+    torch.testing.assert_close(twice / twice[:, 2:, 2:], _turning_camera(0.2, 100.0, (63.5, 47.5)),
+                               atol=1e-5, rtol=0)
+    torch.testing.assert_close(halfway_homography(torch.eye(3)[None]), torch.eye(3)[None])
+
+
+def _clipped_pan(h: int = 96, w: int = 128, angles=(-0.06, 0.06)):
+    """A camera turning over a texture (by ``angles`` from the reference to the frames before
+    and after it: at a constant rate by default): the reference (its view) bright enough to
+    clip over most of the frame, and its two darker neighbours, which see it all; linear
+    values (1, 3, h, w), and the true motions ref -> before, ref -> after."""
+    scene = _texture(h, w).expand(1, 3, h, w)
+    homs = [_turning_camera(t, 100.0, ((w - 1) / 2, (h - 1) / 2)) for t in angles]
+    a, b = (backward_warp(scene, motion_field(inverse_homography(m), (h, w))) for m in homs)
+    ref = (scene * 2.5).clamp(max=1.0)  # 0.4 and up clips: most of the frame
+    return ref, a * 0.5, b * 0.5, homs
+
+
+def test_where_the_reference_clips_the_motion_halfway_between_its_neighbours_replaces_wrong_fits(
+) -> None:
+    h, w = 96, 128
+    ref, a, b, (true_a, true_b) = _clipped_pan(h, w)
+    inner = (slice(16, -16), slice(24, -24))
+    err = lambda m, t: float((motion_field(m, (h, w)) - motion_field(t, (h, w)))  # noqa: E731
+                             [..., inner[0], inner[1]].norm(dim=1).mean())
+    # fits to a reference that sees little: both about 3 px off, the same way (as a fit that
+    # follows an object moving on its own is), so their difference is nearly right
+    wrong_a, wrong_b = true_a.clone(), true_b.clone()
+    wrong_a[0, 0, 2] += 3.0
+    wrong_b[0, 0, 2] += 3.5
+    gains = (torch.tensor([5.0]), torch.tensor([5.0]))  # the neighbours are 5x darker
+    got_a, got_b = halfway_pair(ref, a, b, wrong_a, wrong_b, 1, gains)
+    assert err(wrong_a, true_a) > 2.5 and err(wrong_b, true_b) > 2.5
+    assert err(got_a, true_a) < 0.1 and err(got_b, true_b) < 0.1
+    # right fits stay as they are: the halfway pair is not clearly better
+    kept = halfway_pair(ref, a, b, true_a, true_b, 1, gains)
+    assert torch.equal(kept[0], true_a) and torch.equal(kept[1], true_b)
+    # a camera that speeds up: the halfway pair makes the neighbours agree, but misplaces
+    # the reference by about 3 px, which its well-exposed part shows; the fits stay
+    ref, a, b, (true_a, true_b) = _clipped_pan(h, w, (-0.03, 0.09))
+    off_b = true_b.clone()
+    off_b[0, 0, 2] += 1.0
+    kept = halfway_pair(ref, a, b, true_a, off_b, 1, gains)
+    assert torch.equal(kept[0], true_a) and torch.equal(kept[1], off_b)
+
+
+@pytest.mark.parametrize("k", [2, 3])
+def test_the_network_tries_the_halfway_motion_only_between_adjacent_neighbours(k, monkeypatch
+                                                                              ) -> None:
+    """2 exposures: the missing exposure's neighbours are the frames either side of the
+    reference, and ``Ablation(halfway_motion=False)`` switches the halfway pair off; 3
+    exposures: one neighbour is two frames away, and it never runs."""
+    import hdrnet.models.global_motion as global_motion
+
+    calls = []
+
+    def spy(*args, **kwargs):
+        calls.append(1)
+        return halfway_pair(*args, **kwargs)
+
+    monkeypatch.setattr(global_motion, "halfway_pair", spy)
+    ev = torch.tensor([{2: [-2.0, 1.0, -2.0], 3: [-2.0, 0.0, 2.0, -2.0, 0.0]}[k]])
+    radiance = torch.rand(1, 1, 3, 32, 32, generator=torch.Generator().manual_seed(0)) * 0.2
+    radiance[..., 8:24, 8:24] = 2.0  # a light: the bright reference clips there
+    lin = (radiance * torch.exp2(ev)[..., None, None, None]).clamp(0.0, 1.0)
+    frames = Frames(get_response("srgb").forward(lin), lin, ev)
+    net = tiny_net(k)
+    with torch.no_grad():
+        net.window_flows(frames)
+        assert len(calls) == (1 if k == 2 else 0)
+        net.window_flows(frames, ablation=Ablation(halfway_motion=False))
+        assert len(calls) == (1 if k == 2 else 0)

@@ -13,7 +13,8 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
-__all__ = ["align_homography", "best_start", "ALIGN_LEVELS", "ALIGN_ITERS", "ALIGN_FINE_ITERS", "ALIGN_SCALE"]
+__all__ = ["align_homography", "best_start", "robust_costs", "ALIGN_LEVELS", "ALIGN_ITERS",
+           "ALIGN_FINE_ITERS", "ALIGN_SCALE"]
 
 #: pyramid levels (the image and its halvings), Gauss-Newton rounds per level, and the Cauchy
 #: weights' scale (code units)
@@ -84,10 +85,22 @@ def align_homography(src: Tensor, dst: Tensor, hom: Tensor, weight: Tensor,
 def best_start(src: Tensor, dst: Tensor, candidates: list[Tensor], weight: Tensor,
                scale: float = ALIGN_SCALE, margin: float = 0.0) -> Tensor:
     """Of several starting homographies (each (B, 3, 3), pixels of ``src`` to ``dst``), per
-    row the one whose warp of ``dst`` matches ``src`` best: the lowest robust cost (Cauchy,
-    ``scale``) over the pixels of ``weight`` that every candidate keeps inside the frame, so
-    that all are scored on the same pixels. The others must beat the first candidate's cost
-    by the fraction ``margin``. The images as for :func:`align_homography`."""
+    row the one whose warp of ``dst`` matches ``src`` best: the lowest :func:`robust_costs`.
+    The others must beat the first candidate's cost by the fraction ``margin``. The images as
+    for :func:`align_homography`."""
+    costs = robust_costs(src, dst, candidates, weight, scale)
+    costs[:, 1:] = costs[:, 1:] / (1.0 - margin)
+    pick = costs.argmin(1)  # ties: the first
+    stacked = torch.stack([c.to(candidates[0].dtype) for c in candidates], 1)
+    return stacked[torch.arange(stacked.shape[0], device=src.device), pick]
+
+
+def robust_costs(src: Tensor, dst: Tensor, candidates: list[Tensor], weight: Tensor,
+                 scale: float = ALIGN_SCALE) -> Tensor:
+    """(B, C) float64: the robust cost (Cauchy, ``scale``) of each candidate homography's warp
+    of ``dst`` against ``src``, over the pixels of ``weight`` that every candidate keeps inside
+    the frame, so that all are scored on the same pixels (inf where not finite). The images and
+    homographies as for :func:`best_start`."""
     with torch.no_grad(), torch.autocast(src.device.type, enabled=False):
         _, _, h, w = src.shape
         norm = _normalising(h, w, src.device)
@@ -100,11 +113,7 @@ def best_start(src: Tensor, dst: Tensor, candidates: list[Tensor], weight: Tenso
             counted = counted * inside.double()
         costs = torch.stack([(counted * torch.log1p((r / scale) ** 2)).sum(1)
                              for r in residuals], 1)  # [B, C]
-        costs = torch.where(torch.isfinite(costs), costs, torch.inf)
-        costs[:, 1:] = costs[:, 1:] / (1.0 - margin)
-        pick = costs.argmin(1)  # ties: the first
-        stacked = torch.stack([c.to(candidates[0].dtype) for c in candidates], 1)
-        return stacked[torch.arange(stacked.shape[0], device=src.device), pick]
+        return torch.where(torch.isfinite(costs), costs, torch.inf)
 
 
 def _normalising(h: int, w: int, device: torch.device) -> Tensor:

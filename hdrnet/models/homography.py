@@ -1,6 +1,7 @@
 """Homography algebra for the global motion hypothesis (:mod:`hdrnet.models.global_motion`):
 the flow field of a homography, its inverse, its form in a crop's or the flow grid's pixels, its
-largest displacement over a box, and motions continued at constant velocity. Matrices run in
+largest displacement over a box, motions continued at constant velocity and the motion halfway
+(a square root). Matrices run in
 float64 outside autocast; pixel coordinates in at least float32."""
 
 from __future__ import annotations
@@ -9,7 +10,11 @@ import torch
 from torch import Tensor
 
 __all__ = ["motion_field", "inverse_homography", "shift_homography", "largest_displacement",
-           "constant_velocity"]
+           "constant_velocity", "halfway_homography"]
+
+#: Denman-Beavers iterations of :func:`halfway_homography` (quadratic convergence: a motion of
+#: a few per cent of the frame is exact to float64 after about six)
+SQRT_ITERATIONS = 12
 
 
 def _at_least_float32(dtype: torch.dtype) -> torch.dtype:
@@ -100,3 +105,18 @@ def constant_velocity(homs: list[Tensor], offsets: list[int], i: int) -> list[Te
             out.append(_matrix_op(lambda m: torch.linalg.matrix_power(torch.linalg.inv(m), abs(d)),
                                   homs[j]))
     return out
+
+
+def halfway_homography(hom: Tensor) -> Tensor:
+    """The principal square root S (..., 3, 3) of homographies, S S ~ H up to scale: the
+    motion halfway, for a camera that keeps its velocity (a turn K R(2t) K^-1 halves to
+    K R(t) K^-1, a shift to half the shift). Denman-Beavers iterations on H scaled to unit
+    determinant (defined where H has no eigenvalue on the closed negative real axis, as the
+    mild motions of adjacent frames do not)."""
+    def root(m: Tensor) -> Tensor:
+        y = m / torch.linalg.det(m).abs().pow(1.0 / 3.0)[..., None, None]
+        z = torch.eye(3, dtype=m.dtype, device=m.device).expand_as(m)
+        for _ in range(SQRT_ITERATIONS):
+            y, z = 0.5 * (y + torch.linalg.inv(z)), 0.5 * (z + torch.linalg.inv(y))
+        return y
+    return _matrix_op(root, hom)

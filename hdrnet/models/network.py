@@ -260,11 +260,11 @@ class HDRNet(nn.Module):
         return self.global_motion and ablation.global_motion
 
     def window_motions(self, lin: list[Tensor], ev: Tensor, ref_to: list[Tensor],
-                       scales: Scales = NATIVE) -> tuple[Tensor, Tensor]:
+                       scales: Scales = NATIVE, ablation: Ablation = FULL) -> tuple[Tensor, Tensor]:
         """:func:`hdrnet.models.global_motion.window_motions` of a window's N frames ``lin``
         (B, 3, H, W), ``ev`` (B, N) and reference flows ``ref_to`` (its own, zero, included)."""
         return window_motions(lin, ev, ref_to, self.flow_scale * scales.flow,
-                              self.group_frames(len(lin)))
+                              self.group_frames(len(lin)), halfway=ablation.halfway_motion)
 
     # ------------------------------------------------------------------ graph
     def forward(self, frames: Frames, flows: Flows | None = None, *, scales: Scales = NATIVE,
@@ -355,7 +355,7 @@ class HDRNet(nn.Module):
         # the global motion fits, needed only where a neighbour is darker (as the stream does)
         darker = bool((ev[:, others] < ev[:, c:c + 1]).any())
         motion, trust = (self.window_motions(list(lin.unbind(1)), ev, list(ref_to.unbind(1)),
-                                             scales)
+                                             scales, ablation)
                          if self.fits_motion(ablation) and darker else (None, None))
         flows = Flows(ref_to, neighbours_to_window(f_to_src, m, b), between, motion, trust)
         if not levels:
