@@ -111,7 +111,7 @@ ABLATIONS = {"no_unseen_fill": Ablation(unseen_fill=False),
              "no_variational": Ablation(variational=False),
              "no_finer_grid": Ablation(finer_grid=False),
              "no_global_motion": Ablation(global_motion=False),
-             "no_halfway_motion": Ablation(halfway_motion=False),
+             "no_neighbour_motion": Ablation(neighbour_motion=False),
              "no_occlusion_fixing": Ablation(occlusion_fixing=False),
              "no_refinement": Ablation(refinement=False),
              "no_learned_merge": Ablation(learned_merge=False),
@@ -240,8 +240,7 @@ def evaluate(args: argparse.Namespace) -> list[dict]:
             methods.insert(1, "no_coarse_hypothesis")
         if net.global_motion:
             methods.insert(1, "no_global_motion")
-            if k == 2:  # (3 exposures: no missing exposure between two adjacent frames)
-                methods.insert(2, "no_halfway_motion")
+            methods.insert(2, "no_neighbour_motion")
         if net.refines_finer(net.flow_scale * auto_scale(net, *hw).flow):  # else = hdrnet
             methods.insert(1, "no_finer_grid")
         if net.local_search:
@@ -319,7 +318,7 @@ LABELS = {
     "no_variational": "hdrnet, local search without its variational refinement",
     "no_finer_grid": "hdrnet, large frames' search without its end on the finer grid",
     "no_global_motion": "hdrnet without the global motion hypothesis",
-    "no_halfway_motion": "hdrnet, the fits where a bright reference clips (no halfway motion)",
+    "no_neighbour_motion": "hdrnet, the fits where a bright reference clips (no neighbours' motion)",
     "no_coarse_search": "hdrnet, local search on the flow grid only (no coarse level)",
     "cnn_only": "hdrnet, CNN-only flow input (no exposure matching)",
     "no_occlusion_fixing": "hdrnet without occlusion fixing",

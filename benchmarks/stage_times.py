@@ -8,7 +8,7 @@ does) with timers wrapped around the graph's stages, and prints, per reference e
 mean seconds per frame of the whole frame and of each stage. Stages nest (``pair_flows``
 contains ``_flow_pyramid``, ``select_flows``, ``refine_flows`` and ``refine_on_finer_grid``;
 ``reconstruct`` contains the rest; ``window_motions`` contains ``align_homography``, which
-``halfway_pair`` also calls), so the rows do not add up to the frame. The first frame
+``neighbour_pair`` also calls), so the rows do not add up to the frame. The first frame
 (warm-up) is left out.
 """
 
@@ -60,7 +60,7 @@ def main() -> None:
                  "clipped_weight", "sharpen_clipped"):
         timed(network, name)
     import hdrnet.models.global_motion as global_motion
-    for name in ("align_homography", "motion_trust", "halfway_pair"):
+    for name in ("align_homography", "motion_trust", "neighbour_pair"):
         timed(global_motion, name)
     import hdrnet.models.candidates as candidates
     timed(candidates, "mean_where_clipped")

@@ -15,12 +15,12 @@ from hdrnet.models.global_motion import (
     fill_global_motion,
     fit_homography,
     fit_motions,
-    halfway_pair,
     motion_trust,
+    neighbour_pair,
 )
 from hdrnet.models.homography import (
     constant_velocity,
-    halfway_homography,
+    homography_power,
     inverse_homography,
     largest_displacement,
     motion_field,
@@ -509,14 +509,21 @@ def test_the_best_start_is_the_candidate_whose_warp_matches() -> None:
                        close)
 
 
-def test_the_halfway_motion_is_the_square_root_of_a_turn() -> None:
-    half = halfway_homography(_turning_camera(0.2, 100.0, (63.5, 47.5)))
-    torch.testing.assert_close(half, _turning_camera(0.1, 100.0, (63.5, 47.5)), atol=1e-5,
-                               rtol=0)
+def test_a_power_of_a_turn_is_the_turn_by_that_fraction() -> None:
+    size, centre = (96, 128), (63.5, 47.5)
+    turn = _turning_camera(0.3, 100.0, centre)
+    for p in (0.5, 1 / 3, 2 / 3, -0.5):
+        torch.testing.assert_close(homography_power(turn, p, size),
+                                   _turning_camera(0.3 * p, 100.0, centre), atol=1e-5, rtol=0)
+    half = homography_power(turn, 0.5, size)
     twice = half @ half
-    torch.testing.assert_close(twice / twice[:, 2:, 2:], _turning_camera(0.2, 100.0, (63.5, 47.5)),
-                               atol=1e-5, rtol=0)
-    torch.testing.assert_close(halfway_homography(torch.eye(3)[None]), torch.eye(3)[None])
+    torch.testing.assert_close(twice / twice[:, 2:, 2:], turn, atol=1e-5, rtol=0)
+    # a shift (a defective matrix: no eigenvector basis) goes to that fraction of the shift
+    shift = torch.tensor([[[1.0, 0.0, 30.0], [0.0, 1.0, -12.0], [0.0, 0.0, 1.0]]])
+    torch.testing.assert_close(homography_power(shift, 2 / 3, size),
+                               torch.tensor([[[1.0, 0.0, 20.0], [0.0, 1.0, -8.0], [0.0, 0.0, 1.0]]]),
+                               atol=1e-4, rtol=0)
+    torch.testing.assert_close(homography_power(torch.eye(3)[None], 0.5, size), torch.eye(3)[None])
 
 
 def _clipped_pan(h: int = 96, w: int = 128, angles=(-0.06, 0.06)):
@@ -531,7 +538,7 @@ def _clipped_pan(h: int = 96, w: int = 128, angles=(-0.06, 0.06)):
     return ref, a * 0.5, b * 0.5, homs
 
 
-def test_where_the_reference_clips_the_motion_halfway_between_its_neighbours_replaces_wrong_fits(
+def test_where_the_reference_clips_the_motion_between_its_neighbours_replaces_wrong_fits(
 ) -> None:
     h, w = 96, 128
     ref, a, b, (true_a, true_b) = _clipped_pan(h, w)
@@ -544,44 +551,49 @@ def test_where_the_reference_clips_the_motion_halfway_between_its_neighbours_rep
     wrong_a[0, 0, 2] += 3.0
     wrong_b[0, 0, 2] += 3.5
     gains = (torch.tensor([5.0]), torch.tensor([5.0]))  # the neighbours are 5x darker
-    got_a, got_b = halfway_pair(ref, a, b, wrong_a, wrong_b, 1, gains)
+    got_a, got_b = neighbour_pair(ref, a, b, wrong_a, wrong_b, 1, gains)
     assert err(wrong_a, true_a) > 2.5 and err(wrong_b, true_b) > 2.5
     assert err(got_a, true_a) < 0.1 and err(got_b, true_b) < 0.1
-    # right fits stay as they are: the halfway pair is not clearly better
-    kept = halfway_pair(ref, a, b, true_a, true_b, 1, gains)
+    # right fits stay as they are: the neighbours' pair is not clearly better
+    kept = neighbour_pair(ref, a, b, true_a, true_b, 1, gains)
     assert torch.equal(kept[0], true_a) and torch.equal(kept[1], true_b)
-    # a camera that speeds up: the halfway pair makes the neighbours agree, but misplaces
+    # a camera that speeds up: the neighbours' pair makes them agree, but misplaces
     # the reference by about 3 px, which its well-exposed part shows; the fits stay
     ref, a, b, (true_a, true_b) = _clipped_pan(h, w, (-0.03, 0.09))
     off_b = true_b.clone()
     off_b[0, 0, 2] += 1.0
-    kept = halfway_pair(ref, a, b, true_a, off_b, 1, gains)
+    kept = neighbour_pair(ref, a, b, true_a, off_b, 1, gains)
     assert torch.equal(kept[0], true_a) and torch.equal(kept[1], off_b)
+    # neighbours one frame before and two after (3 exposures): a third and two thirds of the
+    # way, at constant velocity
+    ref, a, b, (true_a, true_b) = _clipped_pan(h, w, (-0.04, 0.08))
+    got_a, got_b = neighbour_pair(ref, a, b, wrong_a, wrong_b, 1, gains, (-1, 2))
+    assert err(got_a, true_a) < 0.1 and err(got_b, true_b) < 0.1
 
 
 @pytest.mark.parametrize("k", [2, 3])
-def test_the_network_tries_the_halfway_motion_only_between_adjacent_neighbours(k, monkeypatch
-                                                                              ) -> None:
-    """2 exposures: the missing exposure's neighbours are the frames either side of the
-    reference, and ``Ablation(halfway_motion=False)`` switches the halfway pair off; 3
-    exposures: one neighbour is two frames away, and it never runs."""
+def test_the_network_tries_the_neighbours_motion_for_every_missing_exposure(k, monkeypatch
+                                                                           ) -> None:
+    """Once per missing exposure of a bright reference's window (whose neighbours lie on both
+    sides of it), at their offsets; ``Ablation(neighbour_motion=False)`` switches it off."""
     import hdrnet.models.global_motion as global_motion
 
     calls = []
 
-    def spy(*args, **kwargs):
-        calls.append(1)
-        return halfway_pair(*args, **kwargs)
+    def spy(*args):
+        calls.append(args[-1])
+        return neighbour_pair(*args)
 
-    monkeypatch.setattr(global_motion, "halfway_pair", spy)
+    monkeypatch.setattr(global_motion, "neighbour_pair", spy)
     ev = torch.tensor([{2: [-2.0, 1.0, -2.0], 3: [-2.0, 0.0, 2.0, -2.0, 0.0]}[k]])
     radiance = torch.rand(1, 1, 3, 32, 32, generator=torch.Generator().manual_seed(0)) * 0.2
     radiance[..., 8:24, 8:24] = 2.0  # a light: the bright reference clips there
     lin = (radiance * torch.exp2(ev)[..., None, None, None]).clamp(0.0, 1.0)
     frames = Frames(get_response("srgb").forward(lin), lin, ev)
     net = tiny_net(k)
+    expected = {2: [(-1, 1)], 3: [(-2, 1), (-1, 2)]}[k]
     with torch.no_grad():
         net.window_flows(frames)
-        assert len(calls) == (1 if k == 2 else 0)
-        net.window_flows(frames, ablation=Ablation(halfway_motion=False))
-        assert len(calls) == (1 if k == 2 else 0)
+        assert sorted(calls) == expected
+        net.window_flows(frames, ablation=Ablation(neighbour_motion=False))
+        assert sorted(calls) == expected

@@ -24,8 +24,8 @@ robust Gauss-Newton on the exposure-matched luminance of the reference and the n
 coarse to fine, where the reference is well exposed), as image registration does.
 
 A reference mostly clipped, or with an object moving on its own over its well-exposed part,
-leaves the fits little to go on; two neighbours just before and after it see the whole frame,
-and the motion halfway between them may replace the fits (:func:`halfway_pair`).
+leaves the fits little to go on; the neighbours see the whole frame, and the motion between
+them, divided at the reference, may replace the fits (:func:`neighbour_pair`).
 
 Where exactly one of the two warps leaves the frame (the band a panning camera brings in or
 takes out of view), only one neighbour sees the pixel and nothing can test the fit there. The
@@ -57,7 +57,7 @@ from hdrnet.models.homography import (
     _at_least_float32,
     _on_grid,
     constant_velocity,
-    halfway_homography,
+    homography_power,
     inverse_homography,
     motion_field,
 )
@@ -67,9 +67,9 @@ from hdrnet.models.unseen import downsampled, grid_size, unseen_mask
 from hdrnet.models.warp import backward_warp, resize_flow
 from hdrnet.photometry import CANONICAL
 
-__all__ = ["fit_homography", "fit_motions", "halfway_pair", "window_motions",
+__all__ = ["fit_homography", "fit_motions", "neighbour_pair", "window_motions",
            "with_global_candidate", "motion_trust", "fill_global_motion", "FIT_CLIPPED_MAX",
-           "MARGIN", "AGREE_MAX", "TRUST_MIN", "TRUST_TOLERANCE", "HALFWAY_MARGIN"]
+           "MARGIN", "AGREE_MAX", "TRUST_MIN", "TRUST_TOLERANCE", "NEIGHBOUR_MARGIN"]
 
 #: the fit reads pixels whose :func:`~hdrnet.models.unseen.unseen_mask` is below this (well
 #: exposed, away from the clipped regions' blurred rims)
@@ -127,10 +127,9 @@ TRUST_TOLERANCE = 0.002
 #: per frame, where the own fit is the more precise (0.10 against 0.17 px from the true
 #: flow); 0.11–0.94 at 40 px, where it is 14 px off and the continued motion 0.06 px
 CONTINUE_MARGIN = 0.05
-#: the halfway motions replace the fits where the neighbours agree this fraction better, and
-#: the reference matches no worse by more than it (:func:`halfway_pair`; docs/quality_history.md,
-#: "The motion halfway between the neighbours")
-HALFWAY_MARGIN = 0.1
+#: the neighbours' motion replaces the fits where they agree this fraction better and the
+#: reference matches no worse by more (:func:`neighbour_pair`; docs/quality_history.md)
+NEIGHBOUR_MARGIN = 0.1
 #: the darkest reference luminance (code) the image alignment reads (darker pixels are the
 #: amplified noise of the darker neighbour)
 ALIGN_DARK = 0.05
@@ -276,53 +275,53 @@ def fit_motions(ref: Tensor, ref_to: list[Tensor], grid: int = 1,
         return torch.stack(homs, 1)
 
 
-def halfway_pair(ref: Tensor, lin_a: Tensor, lin_b: Tensor, motion_a: Tensor, motion_b: Tensor,
-                 grid: int, gains: tuple[Tensor, Tensor]) -> tuple[Tensor, Tensor]:
+def neighbour_pair(ref: Tensor, lin_a: Tensor, lin_b: Tensor, motion_a: Tensor,
+                   motion_b: Tensor, grid: int, gains: tuple[Tensor, Tensor],
+                   offsets: tuple[int, int] = (-1, 1)) -> tuple[Tensor, Tensor]:
     """The fits ref->a, ref->b (B, 3, 3, frame pixels) of a missing exposure whose neighbours
-    are the frames just before and after the reference, replaced per row by the motions
-    halfway between the neighbours where those make them agree better, by
-    :data:`HALFWAY_MARGIN`, over the pixels the reference clips (:func:`_agreement`, both warps
-    inside the frame), and where the reference is well exposed match it (:func:`~hdrnet.models.
-    alignment.robust_costs`, as the fits were aligned) no worse by more than that fraction.
-
-    The two neighbours share one exposure and see what the reference cannot, so the motion
-    a->b is posed over the whole frame: it is aligned on the images (from the fits' own
-    b-after-inverse-a) where a is well exposed and b not clipped, and a camera that keeps its
-    velocity moves the reference to b by its square root S (:func:`~hdrnet.models.homography.
-    halfway_homography`) and to a by S^-1 (agreement alone cannot tell where they place it).
-
-    Args:
-        ref, lin_a, lin_b: (B, 3, h, w) linear values on the flow grid (``grid`` frame px).
-        gains: (B,) each neighbour's exposure ratio to the reference.
-    """
+    lie ``offsets`` = (d_a, d_b) frames from the reference, replaced per row by the motion
+    between the neighbours divided at the reference where that makes them agree better, by
+    :data:`NEIGHBOUR_MARGIN`, over the pixels the reference clips (:func:`_agreement`, both
+    warps inside the frame), and matches the reference where it is well exposed
+    (:func:`~hdrnet.models.alignment.robust_costs`) no worse by more than that fraction:
+    agreement cannot tell where a pair places the reference. The neighbours share one
+    exposure and see what the reference cannot, so their motion a->b is posed over the whole
+    frame: aligned on the images from the fits' own b-after-inverse-a (where a is well exposed
+    and b not clipped); a camera that keeps its velocity moves the reference to b by its power
+    d_b / (d_b - d_a) (:func:`~hdrnet.models.homography.homography_power`) and to a by the
+    inverse of its power -d_a / (d_b - d_a). ``ref``, ``lin_a``, ``lin_b``: (B, 3, h, w)
+    linear on the flow grid (``grid`` frame px); ``gains``: (B,) the neighbours' exposure
+    ratios to the reference."""
     with torch.no_grad():
         ones = torch.ones(ref.shape[0], dtype=ref.dtype, device=ref.device)
         src, dst = _luma_code(lin_a), _luma_code(lin_b)
-        weight = ((unseen_mask(lin_a, ones) < FIT_CLIPPED_MAX) & (src > ALIGN_DARK)).to(src.dtype)
+        weight = (((unseen_mask(lin_a, ones) < FIT_CLIPPED_MAX) & (src > ALIGN_DARK)).to(src.dtype)
+                  * (1.0 - unseen_mask(lin_b, ones)))
         start = _on_grid(motion_b @ inverse_homography(motion_a), grid)
-        a_to_b = align_homography(src, dst, start, weight * (1.0 - unseen_mask(lin_b, ones)))
-        half = halfway_homography(_on_grid(a_to_b, grid, inverse=True))
-        fits, pair = (motion_a, motion_b), (inverse_homography(half), half)
+        a_to_b = _on_grid(align_homography(src, dst, start, weight), grid, inverse=True)
+        (d_a, d_b), size, fits = offsets, (ref.shape[-2] * grid, ref.shape[-1] * grid), (motion_a, motion_b)
+        pair = (inverse_homography(homography_power(a_to_b, -d_a / (d_b - d_a), size)),
+                homography_power(a_to_b, d_b / (d_b - d_a), size))
         small = tuple(ref.shape[-2:])
         old_err, new_err, clipped, oof_a, oof_b = _agreement((ref, lin_a, lin_b), *(
             tuple(motion_field(_on_grid(m, grid), small).to(ref.dtype) for m in ms)
             for ms in (fits, pair)))
         seen = ((clipped > 0.5) & (oof_a < 0.5) & (oof_b < 0.5)).to(ref.dtype)
         old_sum, new_sum = (old_err * seen).flatten(1).sum(1), (new_err * seen).flatten(1).sum(1)
-        pick = new_sum < (1.0 - HALFWAY_MARGIN) * old_sum  # [B]; nothing seen: the fits stay
+        pick = new_sum < (1.0 - NEIGHBOUR_MARGIN) * old_sum  # [B]; nothing seen: the fits stay
         ref_code = _luma_code(ref)
         well = ((clipped < FIT_CLIPPED_MAX) & (ref_code > ALIGN_DARK)).to(ref.dtype)
         for lin, gain, old, new in zip((lin_a, lin_b), gains, fits, pair):
             costs = robust_costs(ref_code, _luma_code(lin * gain.view(-1, 1, 1, 1)),
                                  [_on_grid(old, grid), _on_grid(new, grid)],
                                  well * (1.0 - unseen_mask(lin, ones)))
-            pick = pick & (costs[:, 1] <= (1.0 + HALFWAY_MARGIN) * costs[:, 0])
+            pick = pick & (costs[:, 1] <= (1.0 + NEIGHBOUR_MARGIN) * costs[:, 0])
         return tuple(torch.where(pick[:, None, None], new.to(old.dtype), old)
                      for old, new in zip(fits, pair))
 
 
 def window_motions(lin: list[Tensor], ev: Tensor, ref_to: list[Tensor], grid: int,
-                   groups: tuple[list[int], list[int]], halfway: bool = True
+                   groups: tuple[list[int], list[int]], neighbour_motion: bool = True
                    ) -> tuple[Tensor, Tensor]:
     """A window's homographies (B, N, 3, 3), fitted to the reference's flows over the whole
     frame and refined on the images (:func:`fit_motions`), and their trust (B, K-1) per
@@ -334,8 +333,8 @@ def window_motions(lin: list[Tensor], ev: Tensor, ref_to: list[Tensor], grid: in
         ref_to: the N flows (B, 2, H, W) from the reference (its own, zero, included).
         grid: the flow grid's pixels.
         groups: the window positions (a, b) of each missing exposure's two neighbours.
-        halfway: where those are the frames just before and after the reference, the fits may
-            give way to the motion halfway between them (:func:`halfway_pair`).
+        neighbour_motion: where those lie on both sides of the reference, the fits may give
+            way to the motion between them, divided at the reference (:func:`neighbour_pair`).
     """
     c = len(lin) // 2
     gains = torch.exp2(ev[:, c:c + 1] - ev).to(lin[c].dtype)
@@ -344,10 +343,11 @@ def window_motions(lin: list[Tensor], ev: Tensor, ref_to: list[Tensor], grid: in
     motion = fit_motions(lin[c], ref_to, grid, others, gains,
                          [small[c]] + [x if i != c else None for i, x in enumerate(small)],
                          offsets=[i - c for i in range(len(lin))])
-    for i, j in zip(*groups):  # a missing exposure between two adjacent frames
-        if halfway and i - c == -1 and j - c == 1:
-            motion[:, i], motion[:, j] = halfway_pair(small[c], small[i], small[j], motion[:, i],
-                                                      motion[:, j], grid, (gains[:, i], gains[:, j]))
+    for i, j in zip(*groups):  # a missing exposure's neighbours on both sides of the reference
+        if neighbour_motion and i < c < j:
+            motion[:, i], motion[:, j] = neighbour_pair(
+                small[c], small[i], small[j], motion[:, i], motion[:, j], grid,
+                (gains[:, i], gains[:, j]), (i - c, j - c))
     trust = [motion_trust(lin[c], lin[i], lin[j], (ref_to[i], ref_to[j]), motion[:, i],
                           motion[:, j], grid, (small[c], small[i], small[j]),
                           TRUST_TOLERANCE if abs(i - c) == abs(j - c) == 1 else 0.0)

@@ -1,7 +1,7 @@
 """Homography algebra for the global motion hypothesis (:mod:`hdrnet.models.global_motion`):
 the flow field of a homography, its inverse, its form in a crop's or the flow grid's pixels, its
-largest displacement over a box, motions continued at constant velocity and the motion halfway
-(a square root). Matrices run in
+largest displacement over a box, motions continued at constant velocity and its powers (the
+motion a fraction of the way). Matrices run in
 float64 outside autocast; pixel coordinates in at least float32."""
 
 from __future__ import annotations
@@ -10,11 +10,14 @@ import torch
 from torch import Tensor
 
 __all__ = ["motion_field", "inverse_homography", "shift_homography", "largest_displacement",
-           "constant_velocity", "halfway_homography"]
+           "constant_velocity", "homography_power"]
 
-#: Denman-Beavers iterations of :func:`halfway_homography` (quadratic convergence: a motion of
-#: a few per cent of the frame is exact to float64 after about six)
+#: :func:`homography_power`: Denman-Beavers iterations per square root (quadratic convergence:
+#: exact to float64 after about six for the motions of nearby frames), square roots before the
+#: logarithm's series (a shift of the frame's half-extent comes to 1/16 of it) and its terms
 SQRT_ITERATIONS = 12
+POWER_HALVINGS = 4
+LOG_TERMS = 12
 
 
 def _at_least_float32(dtype: torch.dtype) -> torch.dtype:
@@ -107,16 +110,32 @@ def constant_velocity(homs: list[Tensor], offsets: list[int], i: int) -> list[Te
     return out
 
 
-def halfway_homography(hom: Tensor) -> Tensor:
-    """The principal square root S (..., 3, 3) of homographies, S S ~ H up to scale: the
-    motion halfway, for a camera that keeps its velocity (a turn K R(2t) K^-1 halves to
-    K R(t) K^-1, a shift to half the shift). Denman-Beavers iterations on H scaled to unit
-    determinant (defined where H has no eigenvalue on the closed negative real axis, as the
-    mild motions of adjacent frames do not)."""
-    def root(m: Tensor) -> Tensor:
-        y = m / torch.linalg.det(m).abs().pow(1.0 / 3.0)[..., None, None]
-        z = torch.eye(3, dtype=m.dtype, device=m.device).expand_as(m)
-        for _ in range(SQRT_ITERATIONS):
-            y, z = 0.5 * (y + torch.linalg.inv(z)), 0.5 * (z + torch.linalg.inv(y))
-        return y
-    return _matrix_op(root, hom)
+def homography_power(hom: Tensor, p: float, size: tuple[int, int]) -> Tensor:
+    """H^p (..., 3, 3) for homographies of a frame of ``size`` (H, W): the motion a fraction
+    ``p`` of the way, for a camera that keeps its velocity (a turn K R(t) K^-1 goes to
+    K R(p t) K^-1, a shift to p times the shift). exp(p log H), the logarithm from
+    :data:`POWER_HALVINGS` square roots (Denman-Beavers iterations) and a series, in
+    coordinates centred on the frame and scaled by its half-extent, on H scaled to unit
+    determinant. Defined where H has no eigenvalue on the closed negative real axis, as the
+    mild motions between nearby frames do not."""
+    h, w = size
+
+    def power(m: Tensor) -> Tensor:
+        s = max(h, w) / 2
+        to_unit = m.new_tensor([[1 / s, 0.0, -(w - 1) / 2 / s], [0.0, 1 / s, -(h - 1) / 2 / s],
+                                [0.0, 0.0, 1.0]])
+        y = to_unit @ m @ torch.linalg.inv(to_unit)
+        y = y / torch.linalg.det(y).abs().pow(1.0 / 3.0)[..., None, None]
+        eye = torch.eye(3, dtype=m.dtype, device=m.device)
+        for _ in range(POWER_HALVINGS):
+            z = eye.expand_as(y)
+            for _ in range(SQRT_ITERATIONS):
+                y, z = 0.5 * (y + torch.linalg.inv(z)), 0.5 * (z + torch.linalg.inv(y))
+        x = y - eye  # small now: log(I + x) as its series
+        log, term = torch.zeros_like(x), eye.expand_as(x)
+        for k in range(1, LOG_TERMS + 1):
+            term = term @ x
+            log = log + ((-1) ** (k + 1) / k) * term
+        out = torch.linalg.matrix_exp((p * 2 ** POWER_HALVINGS) * log)
+        return torch.linalg.inv(to_unit) @ out @ to_unit
+    return _matrix_op(power, hom)

@@ -205,9 +205,9 @@ class Ablation:
         global_motion: homographies fitted to the flows as hypotheses: a pair flow's own fit
             as a candidate after the local search, and each reference flow's fit where a bright
             reference is clipped (:mod:`hdrnet.models.global_motion`).
-        halfway_motion: those fits give way to the motion halfway between a missing exposure's
-            two adjacent neighbours where it fits them clearly better
-            (:func:`hdrnet.models.global_motion.halfway_pair`).
+        neighbour_motion: those fits give way to the motion between a missing exposure's two
+            neighbours, divided at the reference, where it fits clearly better
+            (:func:`hdrnet.models.global_motion.neighbour_pair`).
         sharp_warp: where a bright reference is clipped, its darker neighbours are warped
             bicubically (off: bilinearly everywhere, as the network was trained): see
             :mod:`hdrnet.models.sharp`.
@@ -228,6 +228,6 @@ class Ablation:
     variational: bool = True
     finer_grid: bool = True
     global_motion: bool = True
-    halfway_motion: bool = True
+    neighbour_motion: bool = True
     sharp_warp: bool = True
     clipped_mean: bool = True

@@ -264,7 +264,7 @@ class HDRNet(nn.Module):
         """:func:`hdrnet.models.global_motion.window_motions` of a window's N frames ``lin``
         (B, 3, H, W), ``ev`` (B, N) and reference flows ``ref_to`` (its own, zero, included)."""
         return window_motions(lin, ev, ref_to, self.flow_scale * scales.flow,
-                              self.group_frames(len(lin)), halfway=ablation.halfway_motion)
+                              self.group_frames(len(lin)), neighbour_motion=ablation.neighbour_motion)
 
     # ------------------------------------------------------------------ graph
     def forward(self, frames: Frames, flows: Flows | None = None, *, scales: Scales = NATIVE,
