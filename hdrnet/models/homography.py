@@ -1,8 +1,8 @@
 """Homography algebra for the global motion hypothesis (:mod:`hdrnet.models.global_motion`):
 the flow field of a homography, its inverse, its form in a crop's or the flow grid's pixels, its
-largest displacement over a box, motions continued at constant velocity and its powers (the
-motion a fraction of the way). Matrices run in
-float64 outside autocast; pixel coordinates in at least float32."""
+largest displacement over a box, motions continued at constant velocity, and a motion's powers
+(the motion a fraction of the way). Matrices run in float64 outside autocast; pixel coordinates
+in at least float32."""
 
 from __future__ import annotations
 
