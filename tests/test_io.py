@@ -231,6 +231,21 @@ def test_ldr_round_trip(tmp_path: Path, rng: np.random.Generator, ext: str, bits
     assert _leftovers(path.parent) == []
 
 
+@pytest.mark.parametrize("bits", [8, 16])
+def test_png_written_at_the_fast_zlib_level(tmp_path: Path, rng: np.random.Generator,
+                                            bits: int) -> None:
+    """Every PNG is written at zlib level PNG_LEVEL (1): the zlib header of its first IDAT
+    chunk says so (FLEVEL 0, "fastest"; Pillow's default level 6 writes FLEVEL 2)."""
+    from hdrnet.io.png import PNG_LEVEL
+
+    assert PNG_LEVEL == 1
+    data = write_ldr(tmp_path / "f.png", _codes(rng, bits), bits).read_bytes()
+    at = data.index(b"IDAT") + 4
+    cmf, flg = data[at], data[at + 1]
+    assert cmf & 0x0F == 8 and (cmf * 256 + flg) % 31 == 0  # a deflate stream's header
+    assert flg >> 6 == 0, f"FLEVEL {flg >> 6}"
+
+
 def test_ldr_torch_and_non_contiguous(tmp_path: Path, rng: np.random.Generator) -> None:
     img = _codes(rng, 8, W, H).transpose(1, 0, 2)
     np.testing.assert_allclose(read_ldr(write_ldr(tmp_path / "a.png", img))[0], img, atol=1e-7)

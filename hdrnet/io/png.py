@@ -28,6 +28,11 @@ from hdrnet.io.native import png_has_end
 SIGNATURE = b"\x89PNG\r\n\x1a\n"
 #: PNG colour type -> channels: grey, RGB, palette (decoded to RGB), grey+alpha, RGBA
 CHANNELS = {0: 1, 2: 3, 3: 3, 4: 2, 6: 4}
+#: zlib level of every PNG written (0-9): 1, the fastest that compresses. A 1080p preview
+#: frame (8-bit RGB, a textured synthetic scene) takes 0.26 s at level 1 and 0.93 s at
+#: Pillow's default 6, for a file 13 % larger (3.84 against 3.39 MB); the reconstruct
+#: command writes one per frame with --preview (docs/speed_history.md, "PNG previews")
+PNG_LEVEL = 1
 
 
 def png_header(path: Path) -> tuple[int, int, int, int]:
@@ -82,16 +87,18 @@ def decode(path: Path, info: FrameInfo) -> tuple[np.ndarray, int]:
 
 
 def write(tmp: Path, codes: np.ndarray, bits: int, quality: int) -> None:
-    """Write codes as PNG: Pillow at 8 bits, OpenCV at 16 (``quality`` unused)."""
+    """Write codes as PNG at zlib level :data:`PNG_LEVEL`: Pillow at 8 bits, OpenCV at 16
+    (``quality`` unused)."""
     if bits == 16:
         import cv2
 
-        ok, buf = cv2.imencode(".png", np.ascontiguousarray(codes[..., ::-1]))
+        ok, buf = cv2.imencode(".png", np.ascontiguousarray(codes[..., ::-1]),
+                               [cv2.IMWRITE_PNG_COMPRESSION, PNG_LEVEL])
         if not ok:
             raise RuntimeError("OpenCV could not encode the PNG")
         tmp.write_bytes(buf.tobytes())
     else:
-        iio.imwrite(tmp, codes, plugin="pillow", extension=".png")
+        iio.imwrite(tmp, codes, plugin="pillow", extension=".png", compress_level=PNG_LEVEL)
 
 
 def raw_png(codes: np.ndarray, header_size: tuple[int, int] | None = None) -> bytes:
