@@ -154,6 +154,11 @@ class ClipPredictDataModule(L.LightningDataModule):
         if self.trainer is not None:
             self.trainer.strategy.barrier("hdrnet-predict-setup")
 
+    def teardown(self, stage: str) -> None:
+        """Close the clip (a video's ffmpeg decoder and its pipes)."""
+        if self.dataset is not None:
+            self.dataset.seq.close()
+
     def predict_dataloader(self) -> DataLoader:
         assert self.dataset is not None
         return DataLoader(self.dataset, batch_size=1, shuffle=False,

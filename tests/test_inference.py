@@ -235,7 +235,7 @@ def test_reconstruct_cli_interrupted_then_resumed(tmp_path, clip_dir, tiny_weigh
     assert not [p for p in out.iterdir() if p.name.startswith(".")]
 
 
-def test_reconstruct_cli_video_and_sidecar(tmp_path, tiny_weights):
+def test_reconstruct_cli_video_and_sidecar(tmp_path, tiny_weights, capsys):
     import imageio_ffmpeg
 
     from hdrnet.io import read_ldr
@@ -257,9 +257,12 @@ def test_reconstruct_cli_video_and_sidecar(tmp_path, tiny_weights):
         writer.send(np.ascontiguousarray(f))
     writer.close()
     vout = tmp_path / "vout"
+    capsys.readouterr()
     assert reconstruct([str(video), "--exposures=-2,1", "--output", str(vout), "--model",
                         str(tiny_weights), "--quiet"]) == 0
     assert sorted(p.stem for p in vout.glob("*.exr")) == [f"clip_{i:06d}" for i in range(4)]
+    # the video, read to its end, is closed with its ffmpeg pipes: no "unclosed file" warning
+    assert capsys.readouterr().err == ""
 
 
 def test_reconstruct_cli_bad_input_one_clear_line(tmp_path, clip_dir, tiny_weights, capsys):

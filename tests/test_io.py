@@ -687,6 +687,27 @@ def test_video_round_trip(tmp_path: Path) -> None:
     assert LDRSequence(video, exposures="-1,1", exposure_offset=1).exposures[:2] == [1.0, -1.0]
 
 
+def test_video_read_to_its_end_leaves_no_open_pipe(tmp_path: Path) -> None:
+    """Reading a video to its last frame, then closing it, leaves no ffmpeg pipe for the
+    garbage collector (a ResourceWarning that `hdrnet reconstruct` would print)."""
+    import gc
+    import warnings
+
+    frames = [np.full((16, 32, 3), 40 * i, np.uint8) for i in range(4)]
+    video = tmp_path / "clip.mp4"
+    _write_video(video, frames)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        seq = LDRSequence(video, exposures="-2,1", cache_size=1)
+        assert len(list(seq.iter_frames())) == 4  # to the end: ffmpeg has exited
+        seq[3]
+        seq.close()
+        del seq
+        gc.collect()
+    leaks = [str(w.message) for w in caught if issubclass(w.category, ResourceWarning)]
+    assert leaks == []
+
+
 def test_video_high_bit_depth(tmp_path: Path) -> None:
     y, x = np.mgrid[0:48, 0:64]
     base = np.stack([x * 900, y * 1200, np.full_like(x, 20000)], -1)

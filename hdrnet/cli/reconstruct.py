@@ -124,6 +124,15 @@ def _out_of_memory(exc: BaseException) -> bool:
 
 
 def _run(args: Namespace) -> int:
+    opened: list = []  # the input, closed however the run ends (a video's ffmpeg and pipes)
+    try:
+        return _reconstruct(args, opened)
+    finally:
+        for seq in opened:
+            seq.close()
+
+
+def _reconstruct(args: Namespace, opened: list) -> int:
     from hdrnet.inference import CheckpointError, Reconstructor
     from hdrnet.io import InputError, write_ldr
     from hdrnet.io.errors import one_line, remove_stale_temps
@@ -135,6 +144,7 @@ def _run(args: Namespace) -> int:
         except ValueError as exc:
             raise InputError("--response", str(exc)) from None
         seq = _open_sequence(args, response)
+        opened.append(seq)
         out_dir = Path(args.output)
         if out_dir.exists() and not out_dir.is_dir():
             raise InputError(out_dir, "is a file; --output must be a folder")

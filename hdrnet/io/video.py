@@ -73,7 +73,7 @@ class VideoFrames:
                              ) from None
         finally:
             if gen is not None:
-                gen.close()
+                _close_decoder(gen)
 
     def _decode(self, data: bytes) -> np.ndarray:
         h, w = self.size
@@ -92,7 +92,7 @@ class VideoFrames:
 
     def _drop_decoder(self) -> None:
         if self._gen is not None and self._pid == os.getpid():
-            self._gen.close()
+            _close_decoder(self._gen)
         elif self._gen is not None:
             # inherited through fork: the ffmpeg process belongs to the parent, leave it be
             _ORPHANED_DECODERS.append(self._gen)
@@ -125,10 +125,25 @@ class VideoFrames:
                 if index >= start:
                     yield self._decode(data)
         finally:
-            gen.close()
+            _close_decoder(gen)
 
     def close(self) -> None:
         self._drop_decoder()
+
+
+def _close_decoder(gen: Generator[Any, None, None]) -> None:
+    """Close an ``imageio_ffmpeg.read_frames`` generator and its ffmpeg process's pipes.
+
+    imageio-ffmpeg (0.8.2) closes the pipes only when it stops an ffmpeg that is still
+    running; one that has already exited (the video was read to its end) leaves its stdin and
+    stdout pipes to the garbage collector, which warns (ResourceWarning: unclosed file) and
+    which ``hdrnet reconstruct`` would report after reading a video to its end."""
+    frame = gen.gi_frame
+    process = frame.f_locals.get("process") if frame is not None else None
+    gen.close()
+    for pipe in (getattr(process, "stdin", None), getattr(process, "stdout", None)):
+        if pipe is not None and not pipe.closed:
+            pipe.close()
 
 
 # decoders inherited by a forked child process; kept referenced so that their clean-up
