@@ -462,6 +462,28 @@ def test_a_panning_sample_with_a_moving_object_keeps_exact_flows() -> None:
     assert float(moving["occ_ref_to"].mean()) > float(plain["occ_ref_to"].mean())
 
 
+def test_every_view_of_a_pan_samples_the_scene_alike() -> None:
+    """The reference is as sharp as its neighbours (each pixel the mean of 2x2 samples, the
+    scene at a sub-pixel offset from every view): its high-frequency energy over theirs
+    stays within 0.8-1.25 in each of 12 windows. When it sampled the scene at the scene's
+    own pixels and its neighbours between them, it was 1.19-1.71 in every one."""
+    from hdrnet.data.datasets import PanningHDRVideoDataset
+
+    def detail(x: torch.Tensor) -> float:  # Laplacian energy of the luminance, relative
+        y = x.mean(0)
+        lap = 4 * y[1:-1, 1:-1] - y[:-2, 1:-1] - y[2:, 1:-1] - y[1:-1, :-2] - y[1:-1, 2:]
+        return float((lap ** 2).mean() / (y ** 2).mean())
+
+    for evs in ((-2.0, 1.0), (-2.0, 0.0, 2.0)):
+        ds = PanningHDRVideoDataset(12, (128, 192), evs, seed=11, pan_range=(1.0, 6.0))
+        for i in range(len(ds)):
+            frames, _ = ds.render(i)
+            energy = [detail(f) for f in frames]
+            c = len(energy) // 2
+            others = (sum(energy) - energy[c]) / (len(energy) - 1)
+            assert 0.8 < energy[c] / others < 1.25, (evs, i, energy)
+
+
 def test_a_far_frames_motion_continues_the_adjacent_ones_where_its_own_flow_is_wrong() -> None:
     # a camera turning at a constant rate: the frame d away moves by H^d; the far frames'
     # flows point the wrong way (as a search over twice the motion can end)

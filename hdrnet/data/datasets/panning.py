@@ -41,6 +41,18 @@ OBJECT_RADIUS = (0.15, 0.3)
 #: the object's rendered edge ramp (px): hard, so that the pixels its label marks are the
 #: object's alone (an anti-aliased rim would carry its clip's own background along)
 OBJECT_EDGE = 1e-3
+#: Every view samples the wide scene alike: each pixel is the mean of bilinear samples at these
+#: offsets (px, per axis) from its centre, which blurs it by nearly the same amount whatever
+#: its sub-pixel position (a per-axis variance of 0.19-0.25 px², where one bilinear sample
+#: gives 0-0.25), as a lens blurs every frame of a real pan alike; and the scene lies at a
+#: sub-pixel offset from the views drawn per sample from U(0, 1)² px (its own random stream:
+#: this multiplier on the sample seed). Until git 7749eb5 each pixel was one bilinear sample
+#: and the reference view sampled the scene at its own pixels, so the reference had 19-71 %
+#: more high-frequency energy than its neighbours in every window (12 windows at 128x192,
+#: pans of 1-6 px per frame) and no warp of a neighbour could match its detail
+#: (docs/quality_history.md, "Pans whose every view samples the scene alike")
+SUPERSAMPLE = (-0.25, 0.25)
+SCENE_PHASE_STREAM = 7919
 
 
 def turning_homography(angle: float, focal: float, centre: tuple[float, float]) -> Tensor:
@@ -53,11 +65,13 @@ def turning_homography(angle: float, focal: float, centre: tuple[float, float]) 
     return k @ rot @ torch.linalg.inv(k)
 
 
-def _apply(hom: Tensor, size: tuple[int, int]) -> Tensor:
-    """(2, H, W) float64: where ``hom`` maps every pixel (x, y) of a frame of ``size``."""
+def _apply(hom: Tensor, size: tuple[int, int], offset: tuple[float, float] = (0.0, 0.0)
+           ) -> Tensor:
+    """(2, H, W) float64: where ``hom`` maps every pixel (x, y) of a frame of ``size``, or
+    the point ``offset`` (dx, dy) px from each."""
     h, w = size
-    yy, xx = torch.meshgrid(torch.arange(h, dtype=torch.float64),
-                            torch.arange(w, dtype=torch.float64), indexing="ij")
+    yy, xx = torch.meshgrid(torch.arange(h, dtype=torch.float64) + offset[1],
+                            torch.arange(w, dtype=torch.float64) + offset[0], indexing="ij")
     q = torch.einsum("ij,jhw->ihw", hom, torch.stack([xx, yy, torch.ones_like(xx)]))
     return q[:2] / q[2:]
 
@@ -118,6 +132,17 @@ class PanningHDRVideoDataset(_SeededDataset):
         seed = self.sample_seed(index)
         generator = torch.Generator().manual_seed(2 * seed + 1)
         n = frames_per_sample(self.num_exposures)
+        hdr_frames, flows = self.render(index)
+        evs, oracle_ev = self._pattern(index, generator, self.ev_jitter, n)
+        camera = random_camera(generator, draw_noise_scale(self.noise_scale, seed))
+        return make_sample(hdr_frames, evs, oracle_ev, camera, generator, flows)
+
+    def render(self, index: int) -> tuple[Tensor, tuple[Tensor, Tensor, Tensor]]:
+        """Sample ``index``'s HDR frames (N, 3, H, W) and their exact flows and occlusions
+        (``flow_ref_to``, ``flow_to_ref`` (N, 2, H, W), ``occ_ref_to`` (N, 1, H, W)), before
+        any camera."""
+        seed = self.sample_seed(self._check_index(index))
+        n = frames_per_sample(self.num_exposures)
         c = n // 2
         h, w = self.size
         focal = (w / 2) / math.tan(math.radians(FIELD_OF_VIEW / 2))
@@ -137,13 +162,23 @@ class PanningHDRVideoDataset(_SeededDataset):
         wide = (int(hi[1] - lo[1]) + 1, int(hi[0] - lo[0]) + 1)  # (H, W) of the scene
         static = replace(self.scene, height=wide[0], width=wide[1], motion=0.0)
         radiance = generate_clip(1, seed=2 * seed, config=static).hdr  # [1, 3, H', W']
+        # the scene lies at a sub-pixel offset from every view, the reference's included
+        # (SUPERSAMPLE, SCENE_PHASE_STREAM)
+        phase = torch.rand(2, dtype=torch.float64, generator=torch.Generator().manual_seed(
+            (seed * SCENE_PHASE_STREAM + 1) % 2**63))
         frames = []
-        for p in where:
-            # grid_sample's normalised coordinates over the wide scene (align_corners=True)
-            gx = (p[0] - lo[0]) / (wide[1] - 1) * 2 - 1
-            gy = (p[1] - lo[1]) / (wide[0] - 1) * 2 - 1
-            grid = torch.stack([gx, gy], -1)[None].float()
-            frames.append(F.grid_sample(radiance, grid, mode="bilinear", align_corners=True)[0])
+        for hom in homs:  # each pixel the mean of SUPERSAMPLE² samples over its area
+            total = 0.0
+            for dy in SUPERSAMPLE:
+                for dx in SUPERSAMPLE:
+                    p = _apply(hom, (h, w), (dx, dy))
+                    # grid_sample's normalised coordinates over the wide scene (align_corners)
+                    gx = (p[0] - lo[0] + phase[0]) / (wide[1] - 1) * 2 - 1
+                    gy = (p[1] - lo[1] + phase[1]) / (wide[0] - 1) * 2 - 1
+                    grid = torch.stack([gx, gy], -1)[None].float()
+                    total = total + F.grid_sample(radiance, grid, mode="bilinear",
+                                                  align_corners=True)[0]
+            frames.append(total / len(SUPERSAMPLE) ** 2)
         hdr_frames = torch.stack(frames)
         base = torch.stack(torch.meshgrid(torch.arange(h, dtype=torch.float64),
                                           torch.arange(w, dtype=torch.float64),
@@ -164,10 +199,7 @@ class PanningHDRVideoDataset(_SeededDataset):
         if self.moving_object:
             hdr_frames, flow_ref_to, flow_to_ref, occ_ref_to = self._with_object(
                 2 * seed + 3, hdr_frames, flow_ref_to, flow_to_ref, occ_ref_to, abs(pan))
-        evs, oracle_ev = self._pattern(index, generator, self.ev_jitter, n)
-        camera = random_camera(generator, draw_noise_scale(self.noise_scale, seed))
-        return make_sample(hdr_frames, evs, oracle_ev, camera, generator,
-                           (flow_ref_to, flow_to_ref, occ_ref_to))
+        return hdr_frames, (flow_ref_to, flow_to_ref, occ_ref_to)
 
     def _with_object(self, seed: int, hdr_frames: Tensor, flow_ref_to: Tensor,
                      flow_to_ref: Tensor, occ_ref_to: Tensor, speed: float
