@@ -204,6 +204,32 @@ def test_a_wrong_affine_motion_is_not_picked() -> None:
     assert all(o is w for o, w in zip(out, own))
 
 
+def test_trusted_fits_replace_own_flows_a_fraction_of_a_pixel_off() -> None:
+    # the own flows 0.3 px off in the clipped block: on this smooth texture the neighbours
+    # agree better with the right fit by less than MARGIN, so the plain test keeps them; a
+    # frame whose fits earned trust takes the fits wherever they do at least as well (within
+    # TRUST_TOLERANCE); a pair with a frame two away (trusted_only) keeps the plain test
+    lin, flow_a, flow_b, clipped = _scene()
+    own = []
+    for f in (flow_a, flow_b, -flow_a, -flow_b):
+        f = f.clone()
+        f[:, 0, clipped[0], clipped[1]] += 0.3
+        own.append(f)
+    motion = fit_motions(lin[:, 1], [own[0], own[1]])
+    trust = motion_trust(lin[:, 1], lin[:, 0], lin[:, 2], own[:2], motion[:, 0], motion[:, 1])
+    assert float(trust) >= TRUST_MIN
+    args = (lin[:, 1], lin[:, 0], lin[:, 2], tuple(own), motion[:, 0], motion[:, 1],
+            torch.tensor([True]))
+    inner = (slice(26, 38), slice(36, 60))
+
+    def error(out: tuple[torch.Tensor, ...]) -> float:
+        return float((out[0] - flow_a)[..., inner[0], inner[1]].abs().max())
+    assert abs(error(fill_global_motion(*args)) - 0.3) < 1e-4
+    assert error(fill_global_motion(*args, trust=trust)) < 1e-3
+    assert abs(error(fill_global_motion(*args, trust=trust, trusted_only=True)) - 0.3) < 1e-4
+    assert abs(error(fill_global_motion(*args, trust=torch.tensor([TRUST_MIN - 0.01]))) - 0.3) < 1e-4
+
+
 def test_where_one_neighbour_sees_a_clipped_pixel_only_trusted_fits_fill_it() -> None:
     # the clipped block reaches the left edge: there frame a's warp (4 px to the left) leaves
     # the frame and only frame b sees the pixels, which no agreement test can check

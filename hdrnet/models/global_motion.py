@@ -33,10 +33,11 @@ fit fills that band too, from the neighbour that sees it, where the fits have ea
 where both neighbours see the clipped pixels, they agree with the fits at least as well as
 with the own flows (within a tolerance for the noise, where both are adjacent frames) at
 :data:`TRUST_MIN` of them or more (:func:`motion_trust`, over the whole frame, before any
-tiling). Where one of the two neighbours is two frames away (every missing exposure of a
-3-exposure cycle), its flow spans twice the motion, and on scenes whose objects move on their
-own the agreement test alone lets wrong fits in; there the fits fill nothing in a frame that
-has not earned that trust.
+tiling). In such a frame the fits also replace the own flows wherever they pass that test,
+not only where the neighbours agree better by the margin. Where one of the two neighbours is
+two frames away (every missing exposure of a 3-exposure cycle), its flow spans twice the
+motion, and on scenes whose objects move on their own the agreement test alone lets wrong
+fits in; there the fits fill nothing in a frame that has not earned that trust.
 
 The same fit serves the flow search everywhere else (:func:`with_global_candidate`): after the
 local search, each pixel of a pair's flow takes the flow's own fit where that matches
@@ -96,30 +97,24 @@ FIT_MIN_WEIGHT = 20.0
 #: the fitted pair must make the two warped neighbours agree better than the own flows by
 #: this much (box-averaged mean absolute code difference) ...
 MARGIN = 0.002
-#: ... and agree within this, absolutely. 2 exposures, photo windows, PSNR-T / PSNR-L, slow
-#: then fast, 256² (12 windows), with affine fits before the search candidate existed:
-#: without this test or the out-of-frame one 32.15 / 37.92, 31.14 / 33.73 dB; 0.03
-#: 32.14 / 37.77, 31.25 / 34.27; 0.05 32.14 / 37.80, 31.26 / 34.33; 0.08 32.14 / 37.79,
-#: 31.26 / 34.35 (without the global motion 32.13 / 37.71, 31.24 / 34.19)
+#: ... and agree within this, absolutely. 2 exposures, 256² photo windows (12), PSNR-T / PSNR-L
+#: slow, fast, affine fits: without this test or the out-of-frame one 32.15 / 37.92, 31.14 /
+#: 33.73 dB; 0.03 32.14 / 37.77, 31.25 / 34.27; 0.05 32.14 / 37.80, 31.26 / 34.33
 AGREE_MAX = 0.05
 #: the fits fill the band only one neighbour sees where at least this share of the clipped
 #: pixels both see passes the test above with a margin of zero (2 exposures, 384×256 paired,
-#: photo windows, a scratch version that took the trust from the already filled flows: 0.5
-#: and 0.8 gave 38.96 and 38.74 dB PSNR-L on a fast pan; without the test the layered scenes'
-#: fast rows lost 0.33 dB PSNR-T at 256²; docs/quality_history.md)
+#: a scratch version: 0.5 and 0.8 gave 38.96 and 38.74 dB PSNR-L on a fast pan; without the
+#: test the layered scenes' fast rows lost 0.33 dB PSNR-T at 256²; docs/quality_history.md)
 TRUST_MIN = 0.5
 #: ... where "at least as well" allows this much (box-averaged code difference), for a pair of
-#: adjacent neighbours (every 2-exposure window). Where the own flows are a fraction of a
-#: pixel off, as the search leaves them, the two neighbours agree about as well with either
-#: pair, and often better with the own flows: interpolating between pixels averages the
-#: neighbours' noise. So a right fit earned a trust near 0.5 or below by chance (2 exposures,
-#: fast pans with a moving object, 384×256 paired, the bright-reference frames: 0.31-0.56,
-#: with the fits 0.02-0.16 px from the true flow and the own flows 0.13-1.2 px). PSNR-L on
-#: those pans 36.67 dB without it, 37.11 with 0.002, 37.16 with 0.005. A pair with a frame
-#: two away (3 exposures) gets none: its flow spans twice the motion, and the tolerance let
-#: wrong fits in on the layered scenes (0.002: 720p fast 34.43 / 32.14 -> 33.68 / 31.53 dB;
-#: docs/quality_history.md, "Pans that turn by fractions of a pixel, and the fits' trust
-#: within a tolerance")
+#: adjacent neighbours (every 2-exposure window); in a frame with that trust the fill's own
+#: test takes it as its margin too. Where the own flows are a fraction of a pixel off, as the
+#: search leaves them, the neighbours agree about as well with either pair, or better with the
+#: own flows (interpolation averages their noise), so a right fit won neither the trust nor
+#: the test by chance. A pair with a frame two away (3 exposures) gets none: the tolerance let
+#: wrong fits in on the layered scenes (docs/quality_history.md, "Pans that turn by fractions
+#: of a pixel, and the fits' trust within a tolerance", and "The trusted fits fill within the
+#: trust's tolerance")
 TRUST_TOLERANCE = 0.002
 #: a far frame's motion continued from the adjacent frames (:func:`constant_velocity`) must
 #: match this fraction better than its own aligned fit to replace it. The cost ratios seen
@@ -452,7 +447,8 @@ def fill_global_motion(ref: Tensor, lin_a: Tensor, lin_b: Tensor, flows: tuple[T
         small_images: ``ref``, ``lin_a``, ``lin_b`` already area-downsampled to 1/scale
             (:func:`~hdrnet.models.unseen.downsampled`), if the caller has them.
         trust: (B,) :func:`motion_trust` of the whole frame; where it reaches
-            :data:`TRUST_MIN` the fits also fill the band only one neighbour sees (None: never).
+            :data:`TRUST_MIN` the fits also fill the band only one neighbour sees, and (not
+            ``trusted_only``) the test's margin is minus :data:`TRUST_TOLERANCE` (None: never).
         trusted_only: the fits fill nothing at all in a row whose ``trust`` is below
             :data:`TRUST_MIN`, or in any row without ``trust`` (for a neighbour two or more
             frames away: module docstring).
@@ -473,8 +469,12 @@ def fill_global_motion(ref: Tensor, lin_a: Tensor, lin_b: Tensor, flows: tuple[T
     with torch.no_grad():
         own_err, fit_err, clipped, oof_a, oof_b = _agreement(
             small_images, _grid_fields((fa, fb), small), _grid_fields((ga, gb), small))
-        # tested: both warps inside the frame, the neighbours agree better and well
-        tested = ((fit_err < own_err - MARGIN) & (fit_err < AGREE_MAX)).to(ref.dtype)
+        # tested: both warps inside the frame, the neighbours agree well and better (by MARGIN);
+        # in a frame whose fits earned trust (adjacent neighbours), at least as well within
+        # TRUST_TOLERANCE: the trust's own test, where the own flows are a fraction of a px off
+        margin = MARGIN if trust is None or trusted_only else torch.where(
+            (trust >= TRUST_MIN).view(-1, 1, 1, 1), -TRUST_TOLERANCE, MARGIN)
+        tested = ((fit_err < own_err - margin) & (fit_err < AGREE_MAX)).to(ref.dtype)
         tested = tested * (1.0 - oof_a) * (1.0 - oof_b)
         if earned is not None:
             tested = tested * earned.to(tested.dtype).view(-1, 1, 1, 1)
