@@ -29,9 +29,10 @@ SIGNATURE = b"\x89PNG\r\n\x1a\n"
 #: PNG colour type -> channels: grey, RGB, palette (decoded to RGB), grey+alpha, RGBA
 CHANNELS = {0: 1, 2: 3, 3: 3, 4: 2, 6: 4}
 #: zlib level of every PNG written (0-9): 1, the fastest that compresses. A 1080p preview
-#: frame (8-bit RGB, a textured synthetic scene) takes 0.26 s at level 1 and 0.93 s at
-#: Pillow's default 6, for a file 13 % larger (3.84 against 3.39 MB); the reconstruct
-#: command writes one per frame with --preview (docs/speed_history.md, "PNG previews")
+#: frame (8-bit RGB, a photo-textured synthetic scene) takes 0.245 s at level 1 and 0.759 s at
+#: Pillow's default 6, for a file 12 % larger (3.35 against 2.98 MB; `python
+#: benchmarks/write_costs.py`); the reconstruct command writes one per frame with --preview
+#: (docs/speed_history.md, "The command's own writes")
 PNG_LEVEL = 1
 
 
