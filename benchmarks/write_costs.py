@@ -72,13 +72,13 @@ def main(argv: list[str] | None = None) -> int:
             for level in (int(v) for v in args.png_levels.split(",")):
                 png.PNG_LEVEL = level
                 sec = _median_seconds(lambda: write_ldr(out / "f.png", img, bits=8), args.repeats)
-                size = (out / "f.png").stat().st_size / 1e6
-                rows.append((f"preview PNG, zlib level {level} ({size:.2f} MB)", sec))
+                size = (out / "f.png").stat().st_size
+                rows.append((f"preview PNG, zlib level {level} ({size:,} bytes)", sec))
         finally:
             png.PNG_LEVEL = kept
         print(f"{w}x{h}, {args.threads} threads, median of {args.repeats}:")
         for name, sec in rows:
-            print(f"  {name:40s} {sec:.3f} s")
+            print(f"  {name:48s} {sec:.3f} s")
         if args.stream:
             _stream(clip, out, ev_min, args.stream, args.writes)
     return 0

@@ -114,6 +114,23 @@ def test_the_quality_benchmarks_pans_turn_by_fractions_of_a_pixel_either_way():
 
 
 @pytest.mark.slow
+def test_write_costs_benchmark_runs_and_level_1_compresses_less(tmp_path):
+    """benchmarks/write_costs.py times the writes and a streamed clip; its PNG at zlib level 1
+    (what the project writes) is larger than at level 9, so the level reaches the encoder."""
+    res = _run([sys.executable, str(ROOT / "benchmarks" / "write_costs.py"), "--size", "96x64",
+                "--repeats", "1", "--png-levels", "1,9", "--stream", "3", "--writes", "thread"],
+               tmp_path)
+    assert res.returncode == 0, res.stderr[-3000:]
+    sizes = {}
+    for line in res.stdout.splitlines():
+        if "zlib level" in line:
+            level = int(line.split("zlib level")[1].split()[0])
+            sizes[level] = int(line.split("(")[1].split(" bytes")[0].replace(",", ""))
+    assert sizes[1] > sizes[9] > 0
+    assert "EXR, half, piz" in res.stdout and "writes thread" in res.stdout
+
+
+@pytest.mark.slow
 def test_warp_sharpness_benchmark_finds_the_cubic_warp_sharper(tmp_path):
     """With the true flow and no noise, a bicubic warp of either darker neighbour keeps more of
     the highlights' detail than a bilinear one, and the true exposure bounds both."""
