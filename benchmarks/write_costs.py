@@ -106,8 +106,9 @@ def _stream(clip, out: Path, ev_min: float, n: int, mode: str) -> None:
     def worker() -> None:
         while (job := jobs.get()) is not None:
             save(*job)
-    thread = threading.Thread(target=worker)
-    thread.start()
+    thread = threading.Thread(target=worker) if mode == "thread" else None
+    if thread is not None:
+        thread.start()
     marks = []
     for i, hdr in rec.stream(frames, evs):
         img = tone_map_preview(hdr, ev_min)
@@ -116,8 +117,9 @@ def _stream(clip, out: Path, ev_min: float, n: int, mode: str) -> None:
         else:
             save(i, hdr, img)
         marks.append(time.perf_counter())
-    jobs.put(None)
-    thread.join()
+    if thread is not None:
+        jobs.put(None)
+        thread.join()
     end = time.perf_counter()
     print(f"  stream of {n} frames, writes {mode}: "
           f"{(end - marks[0]) / max(n - 1, 1):.3f} s per frame after the first")
