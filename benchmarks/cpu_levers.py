@@ -1,7 +1,8 @@
-"""Two CPU levers for a 1080p frame, measured: running two frames at once, and the heads' parts.
+"""CPU levers for a 1080p frame, measured: two frames at once, the heads' parts, the unseen fill.
 
-    python benchmarks/cpu_levers.py                 # both, 1080p, 2 exposures
+    python benchmarks/cpu_levers.py                 # all three, 1080p, 2 exposures
     python benchmarks/cpu_levers.py --only heads
+    python benchmarks/cpu_levers.py --only unseen --frames 9 --rounds 4
 
 - ``streams``: two clips streamed one after the other on ``--threads`` threads, against the same
   two clips streamed at once by two Python threads of one process, one torch thread each (what
@@ -10,8 +11,13 @@
   :func:`hdrnet.inference.auto_scale` runs them): the whole head, its U-Net with the
   downsampling and upsampling around it, the U-Net alone, and the U-Net with oneDNN disabled
   and with channels-last weights. The full-resolution blend is the whole minus the U-Net part.
+- ``unseen``: one 2-exposure 1080p clip streamed as shipped (the unseen fill off on the 1/4
+  flow grid, :data:`~hdrnet.models.unseen.UNSEEN_FILL_MAX_SCALE`) and with the fill on at
+  every grid (the code before), alternated ``--rounds`` times in one process, so that the
+  machine's drift falls on both alike; the mean seconds per frame after the first two frames
+  (whole exposure cycles) of each round, and their medians.
 
-Run it alone on the machine: both figures are timings.
+Run it alone on the machine: every figure is a timing.
 """
 
 from __future__ import annotations
@@ -103,16 +109,46 @@ def heads(threads: int) -> None:
         print(f"    {name:34s} {ms:7.1f}")
 
 
+def unseen_fill(frames: int, threads: int, rounds: int) -> None:
+    import hdrnet.models.unseen as unseen
+
+    torch.set_num_threads(threads)
+    rec = Reconstructor(None, num_exposures=2)
+    clip, evs = _clip(frames, 0)
+    shipped = unseen.UNSEEN_FILL_MAX_SCALE
+    times: dict[str, list[float]] = {"shipped (off on the 1/4 grid)": [], "on at every grid": []}
+    try:
+        for _ in range(rounds):
+            for name, limit in zip(times, (shipped, 64)):
+                unseen.UNSEEN_FILL_MAX_SCALE = limit
+                it = rec.stream(clip, evs)
+                next(it), next(it)  # warm-up: the first window computes every flow
+                t, n = time.perf_counter(), 0
+                for _ in it:
+                    n += 1
+                times[name].append((time.perf_counter() - t) / n)
+    finally:
+        unseen.UNSEEN_FILL_MAX_SCALE = shipped
+    print(f"unseen fill: a {frames}-frame 1080p 2-exposure clip, {threads} threads, "
+          f"s per frame after two, {rounds} rounds alternated:")
+    for name, ts in times.items():
+        print(f"    {name:32s} median {sorted(ts)[len(ts) // 2]:.3f}  "
+              + " ".join(f"{v:.3f}" for v in ts))
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--only", choices=("streams", "heads"))
+    p.add_argument("--only", choices=("streams", "heads", "unseen"))
     p.add_argument("--frames", type=int, default=6)
     p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--rounds", type=int, default=3, help="alternations for --only unseen")
     args = p.parse_args()
     if args.only in (None, "heads"):
         heads(args.threads)
     if args.only in (None, "streams"):
         streams(args.frames, args.threads)
+    if args.only in (None, "unseen"):
+        unseen_fill(args.frames, args.threads, args.rounds)
 
 
 if __name__ == "__main__":

@@ -263,7 +263,7 @@ class Reconstructor:
                 # never filled); at a clip's ends both neighbours can be one frame: no fill
                 groups = [(idx[a], idx[b]) for a, b in zip(*self.net.group_frames(len(idx)))]
                 between = None
-                if (self.net.fills_unseen() and all(a != b for a, b in groups)
+                if (self.net.fills_unseen(flow_scale=flow_scale) and all(a != b for a, b in groups)
                         and any(evs[a] < evs[n] for a, _ in groups)):
                     between = torch.stack([torch.stack([
                         self.net.flow_to_frame(f, size, flow_scale) for f in self._between_flows(

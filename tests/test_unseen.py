@@ -208,3 +208,46 @@ def test_a_clipped_reference_bounds_the_merge_from_below() -> None:
         net.merge.net.out.bias[:4] = torch.tensor([0.0, 9.0, 9.0, 9.0])  # heads that favour
         hdr = net(Frames(ldr[None], lin[None], s["ev"][None]))["hdr"][0]  # the dark warps
     assert float(hdr[..., 32:].min()) >= 0.5 - 1e-6
+
+
+def test_the_fill_runs_only_on_flow_grids_up_to_its_coarsest() -> None:
+    """The unseen fill runs where the flow grid is at most UNSEEN_FILL_MAX_SCALE times coarser
+    than the frame (up to 720p): on coarser grids neither a window nor a stream computes the
+    neighbours' flows, and the result equals the one with the fill switched off."""
+    from conftest import tiny_net
+
+    from hdrnet.inference import Reconstructor
+    from hdrnet.models.inputs import Scales
+    from hdrnet.photometry import get_response
+
+    net = tiny_net()
+    s = unseen.UNSEEN_FILL_MAX_SCALE
+    assert [net.fills_unseen(flow_scale=f) for f in (1, s, 2 * s, 4 * s)] == [True, True, False, False]
+    assert not net.fills_unseen(Ablation(unseen_fill=False), 1)
+    g = torch.Generator().manual_seed(3)
+    hdr = F.interpolate(torch.rand(1, 3, 8, 16, generator=g), size=(64, 128), mode="bicubic")
+    hdr = hdr.clamp(0.05, 1.0) * 3.0  # bright enough to clip in the EV +1 reference
+    ev = torch.tensor([[-2.0, 1.0, -2.0]])
+    lin = (hdr.unsqueeze(1) * torch.exp2(ev).view(1, 3, 1, 1, 1)).clamp(0, 1)
+    frames = Frames(get_response("srgb").forward(lin), lin, ev)
+    coarse = Scales(2 * s // net.flow_scale, 1)
+    with torch.inference_mode():
+        assert net.window_flows(frames)[0].between is not None
+        flows, _ = net.window_flows(frames, coarse)
+        assert flows.between is None
+        got = net(frames, flows, scales=coarse)["hdr"]
+        off = net(frames, flows, scales=coarse, ablation=Ablation(unseen_fill=False))["hdr"]
+    torch.testing.assert_close(got, off, rtol=0, atol=0)
+
+    calls = []
+    rec = Reconstructor(net, scale=(2 * s // net.flow_scale, 1))
+    inner = rec._between_flows
+    rec._between_flows = lambda *a, **kw: calls.append(a) or inner(*a, **kw)
+    clip = [lin[0, i % 2].permute(1, 2, 0).numpy() for i in range(4)]
+    list(rec.stream(lambda i: clip[i], [-2.0, 1.0, -2.0, 1.0], length=4))
+    assert calls == []
+    rec = Reconstructor(net, scale=1)
+    inner_native = rec._between_flows
+    rec._between_flows = lambda *a, **kw: calls.append(a) or inner_native(*a, **kw)
+    list(rec.stream(lambda i: clip[i], [-2.0, 1.0, -2.0, 1.0], length=4))
+    assert calls  # the bright references at the native grid do compute them

@@ -17,6 +17,7 @@ import torch
 from torch import Tensor, nn
 
 from hdrnet.cycle import frames_per_sample, group_offsets
+from hdrnet.models import unseen
 from hdrnet.models.candidates import merge_candidates
 from hdrnet.models.flow_net import MultiExposureFlowNet
 from hdrnet.models.global_motion import fill_global_motion, window_motions, with_global_candidate
@@ -251,9 +252,9 @@ class HDRNet(nn.Module):
         swapped = [torch.cat([f[b:], f[:b]], 0) for f in feats]
         return self.flow_net.decode(feats, swapped)
 
-    def fills_unseen(self, ablation: Ablation = FULL) -> bool:
-        """Whether the unseen fill runs (configured and not switched off)."""
-        return self.unseen_fill and ablation.unseen_fill
+    def fills_unseen(self, ablation: Ablation = FULL, flow_scale: int = 1) -> bool:
+        """Whether the unseen fill runs (configured, on, flow grid <= UNSEEN_FILL_MAX_SCALE)."""
+        return self.unseen_fill and ablation.unseen_fill and flow_scale <= unseen.UNSEEN_FILL_MAX_SCALE
 
     def fits_motion(self, ablation: Ablation = FULL) -> bool:
         """Whether the global motion hypothesis runs (configured and not switched off)."""
@@ -339,7 +340,7 @@ class HDRNet(nn.Module):
             *(rep(x) for x in (lin, ev, ldr)), *(nbs(x) for x in (lin, ev, ldr)),
             flow_scale=flow_scale, levels=levels, ablation=ablation)
         between = None
-        if self.fills_unseen(ablation):
+        if self.fills_unseen(ablation, flow_scale):
             ia, ib = self.group_frames(n)
             k = len(ia)
 
@@ -421,7 +422,7 @@ class HDRNet(nn.Module):
         # the same places, so their flow is no better there (and nothing is filled)
         darker = ev_k < ev_ref.repeat(k)  # [kB]
         grid, any_darker = self.flow_scale * scales.flow, bool(darker.any())
-        fill_unseen_here = flows.between is not None and self.fills_unseen(ablation) and any_darker
+        fill_unseen_here = flows.between is not None and self.fills_unseen(ablation, grid) and any_darker
         fill_motion_here = flows.motion is not None and self.fits_motion(ablation) and any_darker
         # both fills test on the flow grid: its images, made once
         small = (downsampled((rep(ref), grp(lin, ia), grp(lin, ib)), grid)
@@ -437,8 +438,7 @@ class HDRNet(nn.Module):
             fa, fb = fill_unseen(fa, subs[0], m_ref), fill_unseen(fb, subs[1], m_ref)
             fa_back, fb_back = fill_unseen(fa_back, subs[2], m_a), fill_unseen(fb_back, subs[3], m_b)
         if fill_motion_here:
-            # where the reference is clipped, a homography fitted to each flow where the darker
-            # neighbours agree better with it
+            # where the reference clips, each flow's homography where the darker neighbours agree
             fa, fb, fa_back, fb_back = fill_global_motion(
                 rep(ref), grp(lin, ia), grp(lin, ib), (fa, fb, fa_back, fb_back),
                 grp_motion(flows.motion, ia), grp_motion(flows.motion, ib), darker,

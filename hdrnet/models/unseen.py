@@ -58,7 +58,14 @@ from hdrnet.photometry import CANONICAL
 
 __all__ = ["grid_size", "downsampled", "unseen_mask", "neighbour_flows_to_ref", "fill_unseen",
            "match_gate", "pair_agreement", "reference_disagreement", "unseen_fields",
-           "NEIGHBOUR_SEARCH_ROUNDS"]
+           "NEIGHBOUR_SEARCH_ROUNDS", "UNSEEN_FILL_MAX_SCALE"]
+
+#: the fill runs where the flow grid is at most this many times coarser than the frame (up to
+#: 720p). On coarser grids (1080p and up) the global motion fits do its work, and it cost
+#: there: 2 exposures, 1080p, 6 windows, PSNR-T / PSNR-L slow, fast: with it 31.82 / 36.91,
+#: 31.41 / 35.34 dB; without it 31.82 / 37.15, 31.42 / 35.39 (at 720p, 8 windows, it gains
+#: 0.06 / 0.56 dB on slow motion; docs/quality_history.md, "The unseen fill only up to 720p")
+UNSEEN_FILL_MAX_SCALE = 2
 
 #: a matched linear value counts as clipped from CLIP_LO (partly) to CLIP_HI (fully): the flow
 #: CNN's inputs are clipped at 1, and the last few percent below it carry little texture in
