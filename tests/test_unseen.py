@@ -232,11 +232,12 @@ def test_the_fill_runs_only_on_flow_grids_up_to_its_coarsest() -> None:
     frames = Frames(get_response("srgb").forward(lin), lin, ev)
     coarse = Scales(2 * s // net.flow_scale, 1)
     with torch.inference_mode():
-        assert net.window_flows(frames)[0].between is not None
-        flows, _ = net.window_flows(frames, coarse)
-        assert flows.between is None
-        got = net(frames, flows, scales=coarse)["hdr"]
-        off = net(frames, flows, scales=coarse, ablation=Ablation(unseen_fill=False))["hdr"]
+        assert net.window_flows(frames, coarse)[0].between is None
+        native, _ = net.window_flows(frames)
+        assert native.between is not None
+        # given the neighbours' flows anyway, the coarse grid's reconstruction ignores them
+        got = net(frames, native, scales=coarse)["hdr"]
+        off = net(frames, native, scales=coarse, ablation=Ablation(unseen_fill=False))["hdr"]
     torch.testing.assert_close(got, off, rtol=0, atol=0)
 
     calls = []
