@@ -116,7 +116,8 @@ ABLATIONS = {"no_unseen_fill": Ablation(unseen_fill=False),
              "no_refinement": Ablation(refinement=False),
              "no_learned_merge": Ablation(learned_merge=False),
              "no_sharp_warp": Ablation(sharp_warp=False),
-             "no_clipped_mean": Ablation(clipped_mean=False)}
+             "no_clipped_mean": Ablation(clipped_mean=False),
+             "no_clip_test": Ablation(clip_test=False)}
 
 
 @torch.no_grad()
@@ -230,7 +231,8 @@ def evaluate(args: argparse.Namespace) -> list[dict]:
                                              scene=SceneConfig(photo_probability=args.photos),
                                              phase=phase, noise_scale=args.noise_scale)
                     for phase in phases]
-        methods = ["hdrnet", "no_sharp_warp", "no_clipped_mean", "no_occlusion_fixing", "no_refinement",
+        methods = ["hdrnet", "no_sharp_warp", "no_clipped_mean", "no_clip_test", "no_occlusion_fixing",
+                   "no_refinement",
                    "no_learned_merge",
                    "no_alignment", "dis",
                    "true_flow", "oracle", "oracle_prior"]
@@ -325,6 +327,7 @@ LABELS = {
     "no_learned_merge": "hdrnet with the merge head's prior alone (a hat-weighted merge)",
     "no_sharp_warp": "hdrnet, bilinear warps where a bright reference clips (not bicubic)",
     "no_clipped_mean": "hdrnet, the learned merge where a bright reference clips (no warps' mean)",
+    "no_clip_test": "hdrnet, the fits where a bright reference clips without the clip test",
     "no_refinement": "hdrnet without refinement (its prior: visibility-weighted warps)",
     "no_alignment": "same merge, no alignment (zero flow)",
     "dis": "OpenCV DIS flow (exposure-matched) + same merge",

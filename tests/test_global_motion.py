@@ -144,20 +144,22 @@ def test_a_crops_motion_is_the_crop_of_the_frames_motion() -> None:
             float(full[..., 7:27, 12:42].abs().max()), rel=0.05)
 
 
-def _scene(h: int = 64, w: int = 96, v: int = 4):
+def _scene(h: int = 64, w: int = 96, v: int = 4, block: bool = True):
     """A bright reference (EV +1) between two dark neighbours (EV -2) of a texture moving v px
-    per frame to the left; the reference is clipped in a block in the middle. Returns the
-    linear frames (1, 3, 3, H, W), the true flows ref->a, ref->b and the clipped block."""
+    per frame to the left; the reference is clipped in a block in the middle (``block``), where
+    the scene is brighter by 1.2 (reference units), so the neighbours clip there too once
+    gained to its exposure. Returns the linear frames (1, 3, 3, H, W), the true flows ref->a,
+    ref->b and the clipped block."""
     g = torch.Generator().manual_seed(1)
     big = F.interpolate(torch.rand(1, 3, (h + 4 * v) // 4, (w + 4 * v) // 4, generator=g),
-                        size=(h + 4 * v, w + 4 * v), mode="bicubic").clamp(0.05, 1.0)
+                        size=(h + 4 * v, w + 4 * v), mode="bicubic").clamp(0.05, 1.0) * 0.7
+    clipped = (slice(20, 44), slice(30, 66))
+    if block:  # in the scene's coordinates, which are the reference's
+        big[..., 2 * v + 20:2 * v + 44, 2 * v + 30:2 * v + 66] += 1.2
     texture = lambda dx: big[..., 2 * v:2 * v + h, 2 * v + dx:2 * v + dx + w]  # noqa: E731
     # ref(p) = T(p); a = frame c-1 sees T one step back: a(p - v) = T(p) -> a(q) = T(q + v)
     # the reference stays below the clipping ramp (0.8) outside the block
-    ref, a, b = texture(0) * 0.7, texture(v) * 0.7 / 8, texture(-v) * 0.7 / 8
-    clipped = (slice(20, 44), slice(30, 66))
-    ref = ref.clone()
-    ref[..., clipped[0], clipped[1]] = 1.0  # the bright reference clips here
+    ref, a, b = texture(0).clamp(max=1.0), texture(v) / 8, texture(-v) / 8
     lin = torch.stack([a, ref, b], 1)
     flow_a = torch.tensor([-float(v), 0.0]).view(1, 2, 1, 1).expand(1, 2, h, w)
     return lin, flow_a.clone(), -flow_a, clipped
@@ -193,6 +195,35 @@ def test_where_the_reference_is_clipped_the_affine_hypothesis_replaces_wrong_flo
     same = fill_global_motion(lin[:, 1], lin[:, 0], lin[:, 2], own, motion[:, 0], motion[:, 1],
                               torch.tensor([False]))
     assert all(s is o for s, o in zip(same, own))
+
+
+def test_fits_that_bring_unclipped_pixels_under_a_clipped_reference_replace_nothing() -> None:
+    # a small bright object moves on its own (20 px per frame) over a panned background: the
+    # reference clips on it, and the dark neighbours show it, bright, at its own positions. The
+    # background's fits land both neighbours on the same static background there, so they agree
+    # as well as the object's own flows make them, and a trusted frame's fill would take the
+    # fits; but gained to the reference's exposure that background does not clip where the
+    # reference does, so with the gain given the own flows stay
+    h, w, v, d = 64, 96, 4, 20
+    lin, flow_a, flow_b, _ = _scene(h, w, v, block=False)
+    lin = lin.clone()
+    obj = (slice(26, 36), slice(40, 50))
+    lin[:, 1, :, obj[0], obj[1]] = 1.0  # the reference clips on the object (2.4 in its units)
+    lin[:, 0, :, obj[0], obj[1].start - d:obj[1].stop - d] = 0.3
+    lin[:, 2, :, obj[0], obj[1].start + d:obj[1].stop + d] = 0.3
+    own = [f.clone() for f in (flow_a, flow_b, -flow_a, -flow_b)]
+    own[0][:, 0, obj[0], obj[1]], own[1][:, 0, obj[0], obj[1]] = -float(d), float(d)
+    shift = lambda dx: torch.tensor([[[1.0, 0.0, dx], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]])  # noqa: E731
+    args = (lin[:, 1], lin[:, 0], lin[:, 2], tuple(own), shift(-float(v)), shift(float(v)),
+            torch.tensor([True]))
+    inner = (slice(28, 34), slice(42, 48))
+    plain = fill_global_motion(*args, trust=torch.tensor([1.0]))
+    torch.testing.assert_close(plain[0][..., inner[0], inner[1]],
+                               flow_a[..., inner[0], inner[1]], atol=1e-3, rtol=0)
+    tested = fill_global_motion(*args, trust=torch.tensor([1.0]), gain=torch.tensor([8.0]))
+    for got, was in zip(tested[:2], own[:2]):
+        torch.testing.assert_close(got[..., inner[0], inner[1]], was[..., inner[0], inner[1]],
+                                   atol=1e-3, rtol=0)
 
 
 def test_a_wrong_affine_motion_is_not_picked() -> None:

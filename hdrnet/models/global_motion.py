@@ -43,8 +43,10 @@ The same fit serves the flow search everywhere else (:func:`with_global_candidat
 local search, each pixel of a pair's flow takes the flow's own fit where that matches
 the exposure-matched frames better, as patch searches try a global candidate.
 
-Nothing here has weights. The choice is a hard mask computed without gradients; the training
-gradients reach the own flows wherever they are kept.
+A clipped reference proves its pixels bright: where the fitted warps, matched to its exposure,
+do not clip there, the fits replace nothing (:func:`~hdrnet.models.unseen.clip_agreement`).
+Nothing here has weights; the choice is a hard mask computed without gradients, and the
+training gradients reach the own flows wherever they are kept.
 """
 
 from __future__ import annotations
@@ -64,7 +66,7 @@ from hdrnet.models.homography import (
 )
 from hdrnet.models.hypotheses import box_difference, select_flows
 from hdrnet.models.occlusion import out_of_frame
-from hdrnet.models.unseen import downsampled, grid_size, unseen_mask
+from hdrnet.models.unseen import clip_agreement, downsampled, grid_size, unseen_mask
 from hdrnet.models.warp import backward_warp, resize_flow
 from hdrnet.photometry import CANONICAL
 
@@ -75,8 +77,7 @@ __all__ = ["fit_homography", "fit_motions", "neighbour_pair", "window_motions",
 #: the fit reads pixels whose :func:`~hdrnet.models.unseen.unseen_mask` is below this (well
 #: exposed, away from the clipped regions' blurred rims)
 FIT_CLIPPED_MAX = 0.05
-#: the fit's samples lie this many flow-grid pixels apart (a sparse grid is plenty for six
-#: parameters)
+#: the fit's samples lie this many flow-grid pixels apart (plenty for eight parameters)
 FIT_STEP = 4
 #: reweighted least-squares rounds of the fit, and the Cauchy weights' scale in flow-grid
 #: pixels: a pixel whose flow is this far off the current fit counts half (independently
@@ -84,15 +85,13 @@ FIT_STEP = 4
 FIT_ROUNDS = 5
 FIT_SCALE = 1.0
 #: the first round weighs each sample by its distance from the median flow, with this many
-#: times the Cauchy scale (3 exposures, a fast pan with one object moving on its own,
-#: 384×256, 8 scenes: a fit followed the object, 6-23 px off the pan, in 3 of them from a
-#: least-squares start, in 1 (3-11 px) from this one)
+#: times the Cauchy scale (3 exposures, fast pans with an object, 384×256, 8 scenes: a fit
+#: followed the object, 6-23 px off the pan, in 3 from a least-squares start, in 1 from this)
 FIT_START_SCALE = 4.0
 #: the projective terms of a homography are kept only where its robust cost is below this
 #: fraction of the affine fit's (:func:`fit_homography`)
 PROJECTIVE_GAIN = 0.7
-#: fewer weighted samples than this: no fit (the motion stays zero, which the test below may
-#: still pick where the scene is static)
+#: fewer weighted samples than this: no fit (zero motion, which the test may pick if static)
 FIT_MIN_WEIGHT = 20.0
 #: the fitted pair must make the two warped neighbours agree better than the own flows by
 #: this much (box-averaged mean absolute code difference) ...
@@ -106,21 +105,17 @@ AGREE_MAX = 0.05
 #: a scratch version: 0.5 and 0.8 gave 38.96 and 38.74 dB PSNR-L on a fast pan; without the
 #: test the layered scenes' fast rows lost 0.33 dB PSNR-T at 256²; docs/quality_history.md)
 TRUST_MIN = 0.5
-#: ... where "at least as well" allows this much (box-averaged code difference), for a pair of
-#: adjacent neighbours (every 2-exposure window); in a frame with that trust the fill's own
-#: test takes it as its margin too. Where the own flows are a fraction of a pixel off, as the
-#: search leaves them, the neighbours agree about as well with either pair, or better with the
-#: own flows (interpolation averages their noise), so a right fit won neither the trust nor
-#: the test by chance. A pair with a frame two away (3 exposures) gets none: the tolerance let
-#: wrong fits in on the layered scenes (docs/quality_history.md, "Pans that turn by fractions
-#: of a pixel, and the fits' trust within a tolerance", and "The trusted fits fill within the
-#: trust's tolerance")
+#: ... where "at least as well" allows this much (box-averaged code difference), for adjacent
+#: neighbours (every 2-exposure window; the fill's own margin in a trusted frame too): where
+#: the own flows are a fraction of a px off, the neighbours agree about as well with either
+#: pair (or better with the own flows, whose interpolation averages their noise). A pair with
+#: a frame two away (3 exposures) gets none: it let wrong fits in on the layered scenes
+#: (docs/quality_history.md, "Pans that turn by fractions of a pixel, and the fits' trust ...")
 TRUST_TOLERANCE = 0.002
 #: a far frame's motion continued from the adjacent frames (:func:`constant_velocity`) must
-#: match this fraction better than its own aligned fit to replace it. The cost ratios seen
-#: (3 exposures, pan 384×256, the frames two away from a bright reference): 0.99–1.10 at 6 px
-#: per frame, where the own fit is the more precise (0.10 against 0.17 px from the true
-#: flow); 0.11–0.94 at 40 px, where it is 14 px off and the continued motion 0.06 px
+#: match this fraction better than its own aligned fit to replace it. Cost ratios (3 exposures,
+#: pan 384×256, frames two away from a bright reference): 0.99–1.10 at 6 px per frame (own fit
+#: 0.10 px from the true flow, the continued 0.17); 0.11–0.94 at 40 px (14 px off, 0.06)
 CONTINUE_MARGIN = 0.05
 #: the neighbours' motion replaces the fits where they agree this fraction better and the
 #: reference matches no worse by more (:func:`neighbour_pair`; docs/quality_history.md)
@@ -135,11 +130,11 @@ def fit_homography(flow: Tensor, weight: Tensor, step: int = 1,
     """Homographies (B, 3, 3) H with p + flow(p) ~ H [p, 1] in pixel coordinates, fitted by
     reweighted least squares (the linear DLT equations in normalised coordinates, Cauchy
     weights of the geometric residual, the first round's of the distance from the samples'
-    median flow) to samples of a flow. An affine motion is the special
-    case with last row [0, 0, 1]; a camera that turns about its centre moves the image by a
-    homography, which an affine fit misses by about a tenth of the motion at a 60° field of
-    view. Where the samples are too few, or the fit would fold the frame (its denominator
-    leaves [0.5, 2] at the frame's corners), the identity (no motion).
+    median flow) to samples of a flow. An affine motion is the special case with last row
+    [0, 0, 1]; a camera that turns about its centre moves the image by a homography, which an
+    affine fit misses by about a tenth of the motion at a 60° field of view. Where the samples
+    are too few, or the fit would fold the frame (its denominator leaves [0.5, 2] at the
+    frame's corners), the identity (no motion).
 
     Args:
         flow: (B, 2, h, w) samples of a flow in pixels, taken every ``step`` pixels from
@@ -431,8 +426,8 @@ def motion_trust(ref: Tensor, lin_a: Tensor, lin_b: Tensor, own: tuple[Tensor, T
 def fill_global_motion(ref: Tensor, lin_a: Tensor, lin_b: Tensor, flows: tuple[Tensor, ...],
                        motion_a: Tensor, motion_b: Tensor, darker: Tensor, scale: int = 1,
                        small_images: tuple[Tensor, Tensor, Tensor] | None = None,
-                       trust: Tensor | None = None, trusted_only: bool = False
-                       ) -> tuple[Tensor, ...]:
+                       trust: Tensor | None = None, trusted_only: bool = False,
+                       gain: Tensor | None = None) -> tuple[Tensor, ...]:
     """The reference's flows and its neighbours' backward flows with the fitted hypothesis
     where the neighbours pick it (module docstring).
 
@@ -452,6 +447,8 @@ def fill_global_motion(ref: Tensor, lin_a: Tensor, lin_b: Tensor, flows: tuple[T
         trusted_only: the fits fill nothing at all in a row whose ``trust`` is below
             :data:`TRUST_MIN`, or in any row without ``trust`` (for a neighbour two or more
             frames away: module docstring).
+        gain: (B,) the neighbours' exposure relative to the reference (2^ΔEV); given, the
+            fits replace nothing where they do not clip as the reference clips (module docstring).
 
     Returns:
         the four flows, replaced where picked.
@@ -467,8 +464,8 @@ def fill_global_motion(ref: Tensor, lin_a: Tensor, lin_b: Tensor, flows: tuple[T
     fa, fb, fa_back, fb_back = flows
     ga, gb = motion_field(motion_a, size).to(fa.dtype), motion_field(motion_b, size).to(fa.dtype)
     with torch.no_grad():
-        own_err, fit_err, clipped, oof_a, oof_b = _agreement(
-            small_images, _grid_fields((fa, fb), small), _grid_fields((ga, gb), small))
+        fits, own = _grid_fields((ga, gb), small), _grid_fields((fa, fb), small)
+        own_err, fit_err, clipped, oof_a, oof_b = _agreement(small_images, own, fits)
         # tested: both warps inside the frame, the neighbours agree well and better (by MARGIN);
         # in a frame whose fits earned trust (adjacent neighbours), at least as well within
         # TRUST_TOLERANCE: the trust's own test, where the own flows are a fraction of a px off
@@ -476,6 +473,9 @@ def fill_global_motion(ref: Tensor, lin_a: Tensor, lin_b: Tensor, flows: tuple[T
             (trust >= TRUST_MIN).view(-1, 1, 1, 1), -TRUST_TOLERANCE, MARGIN)
         tested = ((fit_err < own_err - margin) & (fit_err < AGREE_MAX)).to(ref.dtype)
         tested = tested * (1.0 - oof_a) * (1.0 - oof_b)
+        if gain is not None:
+            warps = [backward_warp(x, f) for x, f in zip(small_images[1:], fits)]
+            tested = tested * clip_agreement(small_images[0], warps, gain.clamp_min(1.0))
         if earned is not None:
             tested = tested * earned.to(tested.dtype).view(-1, 1, 1, 1)
         # untestable but trusted: exactly one warp leaves the frame; that neighbour's flow stays

@@ -214,6 +214,8 @@ class Ablation:
         clipped_mean: where a bright reference is clipped, the merge moves to the mean of each
             darker exposure's two warps where they agree
             (:func:`hdrnet.models.candidates.mean_where_clipped`).
+        clip_test: the fits replace a clipped reference's flows only where their warps of the
+            darker neighbours clip there too (:func:`hdrnet.models.unseen.clip_agreement`).
     """
 
     unseen_fill: bool = True
@@ -231,3 +233,4 @@ class Ablation:
     neighbour_motion: bool = True
     sharp_warp: bool = True
     clipped_mean: bool = True
+    clip_test: bool = True

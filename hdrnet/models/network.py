@@ -437,14 +437,14 @@ class HDRNet(nn.Module):
                 gain, scale=grid, own=(fa, fb), small_images=small)
             fa, fb = fill_unseen(fa, subs[0], m_ref), fill_unseen(fb, subs[1], m_ref)
             fa_back, fb_back = fill_unseen(fa_back, subs[2], m_a), fill_unseen(fb_back, subs[3], m_b)
-        if fill_motion_here:
-            # where the reference clips, each flow's homography where the darker neighbours agree
+        if fill_motion_here:  # where the reference clips, each flow's fit where the darker ones agree
             fa, fb, fa_back, fb_back = fill_global_motion(
                 rep(ref), grp(lin, ia), grp(lin, ib), (fa, fb, fa_back, fb_back),
                 grp_motion(flows.motion, ia), grp_motion(flows.motion, ib), darker,
                 scale=grid, small_images=small, trust=None if flows.motion_trust is None
                 else flows.motion_trust.transpose(0, 1).reshape(k * b),
-                trusted_only=self.num_exposures > 2)  # a neighbour K - 1 >= 2 frames away
+                trusted_only=self.num_exposures > 2,  # a neighbour K - 1 >= 2 frames away
+                gain=torch.exp2(ev_ref.repeat(k) - ev_k) if ablation.clip_test else None)
         if small is not None and intermediates:  # the filled flows, for the caller (window tensors)
             flow_ref_to, flow_to_ref = flow_ref_to.clone(), flow_to_ref.clone()
             for g, (i, j) in enumerate(zip(ia, ib)):

@@ -47,6 +47,9 @@ here has weights, and the whole step stays differentiable.
 
 from __future__ import annotations
 
+import functools
+from collections.abc import Sequence
+
 import torch
 import torch.nn.functional as F
 from torch import Tensor
@@ -56,8 +59,8 @@ from hdrnet.models.occlusion import fb_inconsistency
 from hdrnet.models.warp import backward_warp, resize_flow
 from hdrnet.photometry import CANONICAL
 
-__all__ = ["grid_size", "downsampled", "unseen_mask", "neighbour_flows_to_ref", "fill_unseen",
-           "match_gate", "pair_agreement", "reference_disagreement", "unseen_fields",
+__all__ = ["grid_size", "downsampled", "unseen_mask", "clip_agreement", "neighbour_flows_to_ref",
+           "fill_unseen", "match_gate", "pair_agreement", "reference_disagreement", "unseen_fields",
            "NEIGHBOUR_SEARCH_ROUNDS", "UNSEEN_FILL_MAX_SCALE"]
 
 #: the fill runs where the flow grid is at most this many times coarser than the frame (up to
@@ -141,6 +144,28 @@ def unseen_mask(lin: Tensor, gain: Tensor) -> Tensor:
         clipped = F.avg_pool2d(clipped, MASK_BLUR, stride=1, padding=MASK_BLUR // 2,
                                count_include_pad=False)
     return clipped
+
+
+def _clip_level(lin: Tensor) -> Tensor:
+    """(B, 1, H, W): how far the brightest channel of linear values is clipped, 0 below CLIP_LO to
+    1 from CLIP_HI."""
+    return ((lin.amax(1, keepdim=True) - CLIP_LO) / (CLIP_HI - CLIP_LO)).clamp(0.0, 1.0)
+
+
+def clip_agreement(lin_ref: Tensor, warps: Sequence[Tensor], gain: Tensor) -> Tensor:
+    """(B, 1, H, W) in [0, 1]: 0 where the reference is clipped and a darker neighbour's warp
+    onto it, matched to its exposure (times ``gain``, (B,) >= 1), is not clipped; 1 elsewhere.
+    A clipped reference proves its pixel at least that bright, so a warp that brings a darker
+    pixel there lands elsewhere (e.g. on the static background behind a small bright object
+    that moves on its own, where both neighbours agree all the same).
+
+    Args:
+        lin_ref: (B, 3, H, W) the reference's linear values; warps: the warped neighbours
+            (B, 3, H, W linear, their own exposure), all on one grid.
+    """
+    g = gain.view(-1, 1, 1, 1).to(lin_ref.dtype)
+    level = functools.reduce(torch.minimum, [_clip_level(g * w) for w in warps])
+    return 1.0 - _clip_level(lin_ref) * (1.0 - level)
 
 
 def neighbour_flows_to_ref(flow_ab: Tensor, flow_ba: Tensor, frac_a: Tensor
