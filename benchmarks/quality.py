@@ -232,9 +232,7 @@ def evaluate(args: argparse.Namespace) -> list[dict]:
                                              phase=phase, noise_scale=args.noise_scale)
                     for phase in phases]
         methods = ["hdrnet", "no_sharp_warp", "no_clipped_mean", "no_clip_test", "no_occlusion_fixing",
-                   "no_refinement",
-                   "no_learned_merge",
-                   "no_alignment", "dis",
+                   "no_refinement", "no_learned_merge", "no_alignment", "dis",
                    "true_flow", "oracle", "oracle_prior"]
         if net.unseen_fill:
             methods.insert(1, "no_unseen_fill")
