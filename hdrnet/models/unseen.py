@@ -138,7 +138,7 @@ def unseen_mask(lin: Tensor, gain: Tensor) -> Tensor:
         gain: (B,) the gain it gets in exposure matching (1 for the brighter frame of a pair).
     """
     x = lin * gain.view(-1, 1, 1, 1)
-    clipped = ((x - CLIP_LO) / (CLIP_HI - CLIP_LO)).clamp(0.0, 1.0).mean(1, keepdim=True)
+    clipped = _clip_ramp(x).mean(1, keepdim=True)
     if MASK_BLUR > 1:
         clipped = F.max_pool2d(clipped, MASK_BLUR, stride=1, padding=MASK_BLUR // 2)
         clipped = F.avg_pool2d(clipped, MASK_BLUR, stride=1, padding=MASK_BLUR // 2,
@@ -146,10 +146,9 @@ def unseen_mask(lin: Tensor, gain: Tensor) -> Tensor:
     return clipped
 
 
-def _clip_level(lin: Tensor) -> Tensor:
-    """(B, 1, H, W): how far the brightest channel of linear values is clipped, 0 below CLIP_LO to
-    1 from CLIP_HI."""
-    return ((lin.amax(1, keepdim=True) - CLIP_LO) / (CLIP_HI - CLIP_LO)).clamp(0.0, 1.0)
+def _clip_ramp(x: Tensor) -> Tensor:
+    """How far matched linear values are clipped, elementwise: 0 below CLIP_LO to 1 from CLIP_HI."""
+    return ((x - CLIP_LO) / (CLIP_HI - CLIP_LO)).clamp(0.0, 1.0)
 
 
 def clip_agreement(lin_ref: Tensor, warps: Sequence[Tensor], gain: Tensor) -> Tensor:
@@ -164,8 +163,8 @@ def clip_agreement(lin_ref: Tensor, warps: Sequence[Tensor], gain: Tensor) -> Te
             (B, 3, H, W linear, their own exposure), all on one grid.
     """
     g = gain.view(-1, 1, 1, 1).to(lin_ref.dtype)
-    level = functools.reduce(torch.minimum, [_clip_level(g * w) for w in warps])
-    return 1.0 - _clip_level(lin_ref) * (1.0 - level)
+    level = functools.reduce(torch.minimum, [_clip_ramp((g * w).amax(1, keepdim=True)) for w in warps])
+    return 1.0 - _clip_ramp(lin_ref.amax(1, keepdim=True)) * (1.0 - level)
 
 
 def neighbour_flows_to_ref(flow_ab: Tensor, flow_ba: Tensor, frac_a: Tensor
