@@ -45,6 +45,7 @@ import torch
 from hdrnet.inference import auto_scale, load_model
 from hdrnet.metrics import hdr_metrics, psnr_l_brightest
 from hdrnet.models.candidates import merge_true_exposures
+from hdrnet.models.denoise import denoise_merged
 from hdrnet.models.inputs import Ablation, Flows, Frames, Scales
 from hdrnet.models.network import CANONICAL, HDRNet
 from hdrnet.photometry import tonemapped
@@ -91,13 +92,15 @@ def dis_flows(sample: dict) -> tuple[torch.Tensor, torch.Tensor]:
 def oracle_hdr(net: HDRNet, sample: dict, scales: Scales = Scales(), learned: bool = True
                ) -> torch.Tensor:
     """The same merge with the true missing exposure(s), perfectly aligned, nothing occluded,
-    its head at the resolution ``scales`` gives it (``learned=False``: its prior alone, a
-    hat-weighted merge of the true exposures)."""
+    its head at the resolution ``scales`` gives it, then the graph's noise filter
+    (``learned=False``: the merge's hat prior alone, a classical hat-weighted merge of the true
+    exposures, not filtered)."""
     lin, ev = sample["lin"][None], sample["ev"][None]
     c = lin.shape[1] // 2
-    return merge_true_exposures(net.merge, lin[:, c], ev[:, c], sample["oracle_lin"][None],
-                                sample["oracle_ev"][None], learned=learned,
-                                scale=net.merge.scale * scales.heads)
+    hdr = merge_true_exposures(net.merge, lin[:, c], ev[:, c], sample["oracle_lin"][None],
+                               sample["oracle_ev"][None], learned=learned,
+                               scale=net.merge.scale * scales.heads, exposure_weight=learned)
+    return denoise_merged(hdr, lin[:, c], ev[:, c], ev.amin(1)) if learned else hdr
 
 
 #: ablation rows -> the part of the graph they switch off (no_refinement: the refinement head's
@@ -117,7 +120,9 @@ ABLATIONS = {"no_unseen_fill": Ablation(unseen_fill=False),
              "no_learned_merge": Ablation(learned_merge=False),
              "no_sharp_warp": Ablation(sharp_warp=False),
              "no_clipped_mean": Ablation(clipped_mean=False),
-             "no_clip_test": Ablation(clip_test=False)}
+             "no_clip_test": Ablation(clip_test=False),
+             "no_exposure_weight": Ablation(exposure_weight=False),
+             "no_denoise": Ablation(denoise=False)}
 
 
 @torch.no_grad()
@@ -231,7 +236,8 @@ def evaluate(args: argparse.Namespace) -> list[dict]:
                                              scene=SceneConfig(photo_probability=args.photos),
                                              phase=phase, noise_scale=args.noise_scale)
                     for phase in phases]
-        methods = ["hdrnet", "no_sharp_warp", "no_clipped_mean", "no_clip_test", "no_occlusion_fixing",
+        methods = ["hdrnet", "no_denoise", "no_exposure_weight", "no_sharp_warp", "no_clipped_mean",
+                   "no_clip_test", "no_occlusion_fixing",
                    "no_refinement", "no_learned_merge", "no_alignment", "dis",
                    "true_flow", "oracle", "oracle_prior"]
         if net.unseen_fill:
@@ -326,6 +332,8 @@ LABELS = {
     "no_sharp_warp": "hdrnet, bilinear warps where a bright reference clips (not bicubic)",
     "no_clipped_mean": "hdrnet, the learned merge where a bright reference clips (no warps' mean)",
     "no_clip_test": "hdrnet, the fits where a bright reference clips without the clip test",
+    "no_exposure_weight": "hdrnet, the merge's prior without its weight on brighter exposures",
+    "no_denoise": "hdrnet without the noise filter of the merged HDR",
     "no_refinement": "hdrnet without refinement (its prior: visibility-weighted warps)",
     "no_alignment": "same merge, no alignment (zero flow)",
     "dis": "OpenCV DIS flow (exposure-matched) + same merge",

@@ -237,10 +237,12 @@ def _reconstruct(net: HDRNet, ldr, ev, lin, flow_ref_to, flow_to_ref, **kwargs) 
 
 
 def _classical(codes: torch.Tensor, evs: torch.Tensor, vis: torch.Tensor) -> torch.Tensor:
-    """photometry.merge_exposures of candidate codes with the merge's prior as weights:
-    hat weight x visibility + the dark tie-break + the heads' prior floor."""
+    """photometry.merge_exposures of candidate codes (the reference first) with the merge's
+    prior as weights: hat weight x visibility x 2^ΔEV for candidates brighter than the
+    reference (EXPOSURE_WEIGHT 1) + the dark tie-break + the heads' prior floor."""
     darkness = torch.exp2(-DARK_TIE_SHARPNESS * (evs - evs.amin(1, keepdim=True)))
-    weights = hat_weight(codes) * vis + DARK_TIE_BREAK * darkness.view(*evs.shape, 1, 1, 1)
+    brighter = torch.exp2((evs - evs[:, :1]).clamp_min(0.0)).view(*evs.shape, 1, 1, 1)
+    weights = hat_weight(codes) * vis * brighter + DARK_TIE_BREAK * darkness.view(*evs.shape, 1, 1, 1)
     return merge_exposures(codes, evs, CANONICAL, weights=weights + PRIOR_EPS)
 
 

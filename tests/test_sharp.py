@@ -144,9 +144,10 @@ def test_the_network_takes_the_warps_mean_only_where_a_bright_reference_clips():
     lin = (scene * torch.exp2(ev).view(1, 3, 1, 1, 1)).clamp(0, 1)
     zero = torch.zeros(1, 3, 2, 32, 48)
     with torch.no_grad():
-        on = net(Frames(None, lin, ev), Flows(zero, zero))["hdr"]
+        # without the noise filter, which spreads a change to its neighbours
+        on = net(Frames(None, lin, ev), Flows(zero, zero), ablation=Ablation(denoise=False))["hdr"]
         off = net(Frames(None, lin, ev), Flows(zero, zero),
-                  ablation=Ablation(clipped_mean=False))["hdr"]
+                  ablation=Ablation(clipped_mean=False, denoise=False))["hdr"]
     clipped = CANONICAL.forward(lin[0, 1].amax(0)) > CLIPPED_MEAN_CODES[0]
     moved = (on - off).abs().amax((0, 1))
     assert clipped.float().mean() > 0.1 and (moved[~clipped] == 0).all()

@@ -48,12 +48,14 @@ def test_tiled_equals_untiled(size, tile, one_thread):
     net, frames, flows = _window(*size, motion=12.0)
     with torch.inference_mode():
         full = net(frames, flows)["hdr"]
-        tiled = net(frames, flows, tile=tile)["hdr"]
+        tiled = net(frames, flows, tile=tile)["hdr"]  # both end with the whole frame's noise filter
+        unfiltered = net(frames, flows, ablation=Ablation(denoise=False))["hdr"]
+        merged = reconstruct_tiled(net, frames, flows, tile)  # the tiles' merge, before the filter
         bare = reconstruct_tiled(net, frames, flows, tile, margin=0)
     assert tiled.shape == full.shape
-    assert _rel(tiled, full) <= TILE_TOLERANCE
+    assert _rel(tiled, full) <= TILE_TOLERANCE and _rel(merged, unfiltered) <= TILE_TOLERANCE
     # the margins matter: without context the tile edges differ (seams)
-    assert _rel(bare, full) > 10 * _rel(tiled, full)
+    assert _rel(bare, unfiltered) > 10 * _rel(merged, unfiltered)
 
 
 def test_motion_margin_is_needed(monkeypatch, one_thread):
@@ -63,7 +65,7 @@ def test_motion_margin_is_needed(monkeypatch, one_thread):
 
     net, frames, flows = _window(96, 160, seed=1, motion=30.0)
     with torch.inference_mode():
-        full = net(frames, flows)["hdr"]
+        full = net(frames, flows, ablation=Ablation(denoise=False))["hdr"]  # as the tiles merge
         with_motion = reconstruct_tiled(net, frames, flows, 40, margin=8)
         monkeypatch.setattr(tiling, "WARP_SUPPORT", -math.ceil(float(flows.ref_to.abs().max())))
         without = reconstruct_tiled(net, frames, flows, 40, margin=8)

@@ -12,7 +12,7 @@ from hdrnet.models.occlusion import warp_agreement
 from hdrnet.photometry import CANONICAL, clip_consistency, clipped_floor, hat_weight, reference_band
 
 __all__ = ["merge_candidates", "merge_true_exposures", "mean_where_clipped", "DARK_TIE_BREAK",
-           "DARK_TIE_SHARPNESS", "CLIPPED_MEAN_CODES"]
+           "DARK_TIE_SHARPNESS", "CLIPPED_MEAN_CODES", "EXPOSURE_WEIGHT"]
 
 #: merge prior: a tiny weight for the darker candidates, so that where every candidate is
 #: saturated the darkest one (which clips highest) wins; it falls by 2^-4 per stop brighter
@@ -22,13 +22,21 @@ DARK_TIE_SHARPNESS = 4.0
 #: is clipped), the merge moves to the plain mean of each darker exposure's two warps
 #: (:func:`mean_where_clipped`)
 CLIPPED_MEAN_CODES = (0.95, 0.99)
+#: a candidate brighter than the reference by ΔEV > 0 has its prior weight times 2^(this x ΔEV):
+#: where both are well exposed it measures the same radiance with 2^ΔEV times the signal, so a
+#: shot-noise-limited estimate's inverse variance is that much higher. The reference and the
+#: darker candidates keep the hat prior: weighting those down too (a bright reference over its
+#: darker neighbours) cost its frames 0.4 dB PSNR-T. 8 pans with an object at 384x256, paired,
+#: 2 exposures, PSNR-T slow / fast 33.26 / 32.70 -> 33.37 / 32.78 dB (dark-reference frames
+#: 34.29 -> 34.50 slow); 1: 33.37, 2: 33.36 (slow); docs/quality_history.md
+EXPOSURE_WEIGHT = 1.0
 
 
 def merge_candidates(head: MergeHead, ref_lin: Tensor, ev_ref: Tensor, missing: Tensor,
                      code_a: Tensor, code_b: Tensor, occ_a: Tensor, occ_b: Tensor, ev_k: Tensor, *,
                      learned: bool = True, scale: int | None = None,
-                     linear: tuple[Tensor, Tensor] | None = None, clipped_mean: bool = False
-                     ) -> Tensor:
+                     linear: tuple[Tensor, Tensor] | None = None, clipped_mean: bool = False,
+                     exposure_weight: bool = True) -> Tensor:
     """``head`` over the candidates [ref, L_1..L_k, warps a_1..a_k, b_1..b_k].
 
     Shapes: ref_lin (B, 3, H, W), ev_ref (B,), the rest (B, k, C, H, W) and ev_k (B, k).
@@ -39,7 +47,8 @@ def merge_candidates(head: MergeHead, ref_lin: Tensor, ev_ref: Tensor, missing: 
     clipped reference's own value (:func:`hdrnet.photometry.clipped_floor`) and stays
     within a few code values of a well-exposed one (:func:`~hdrnet.photometry.reference_band`).
     ``clipped_mean``: where the reference is clipped, the mean of the darker neighbours' warps
-    (:func:`mean_where_clipped`).
+    (:func:`mean_where_clipped`). ``exposure_weight``: candidates brighter than the reference
+    weigh 2^ΔEV times more (:data:`EXPOSURE_WEIGHT`).
     """
     ref_code = CANONICAL.forward(ref_lin)
     # candidates kept as lists of (B, 3, H, W): no (B, M, 3, H, W) stacks at full resolution
@@ -57,7 +66,11 @@ def merge_candidates(head: MergeHead, ref_lin: Tensor, ev_ref: Tensor, missing: 
     darkness = torch.exp2(-DARK_TIE_SHARPNESS * (evs - evs.amin(1, keepdim=True)))
     darkness = darkness.view(*evs.shape, 1, 1)
     hats = torch.cat([hat_weight(c) for c in codes], 1)  # [B, M, H, W]
-    prior = hats * vis + DARK_TIE_BREAK * darkness
+    prior = hats * vis
+    if exposure_weight:  # a brighter exposure measures the same radiance with less noise
+        prior = prior * torch.exp2(EXPOSURE_WEIGHT * (evs - ev_ref.unsqueeze(1)).clamp_min(0.0)
+                                   ).view(*evs.shape, 1, 1)
+    prior = prior + DARK_TIE_BREAK * darkness
     gaps = (ev_k - ev_ref.unsqueeze(1)) / 4.0  # [B, k]
     feats = [  # concatenated by the head at its own resolution
         ref_code,
@@ -108,14 +121,15 @@ def mean_where_clipped(hdr: Tensor, ref_code: Tensor, ev_ref: Tensor, lin_a: lis
 
 
 def merge_true_exposures(head: MergeHead, ref_lin: Tensor, ev_ref: Tensor, true_lin: Tensor,
-                         true_ev: Tensor, *, learned: bool = True, scale: int | None = None
-                         ) -> Tensor:
+                         true_ev: Tensor, *, learned: bool = True, scale: int | None = None,
+                         exposure_weight: bool = True) -> Tensor:
     """``head``'s merge of the reference with the true missing exposure(s) of the same instant
     (B, k, 3, H, W, linear; EVs (B, k)), standing in for the refined exposures and both warps,
     perfectly aligned and nothing occluded: what the merge reaches when alignment and refinement
     are perfect (the quality benchmark's oracle rows; ``HDRVideoModule(oracle_merge=True)``
-    trains a merge head on it)."""
+    trains a merge head on it). ``exposure_weight=False`` with ``learned=False``: the classical
+    hat-weighted merge."""
     code = CANONICAL.forward(true_lin)
     unoccluded = torch.zeros_like(code[:, :, :1])
     return merge_candidates(head, ref_lin, ev_ref, code, code, code, unoccluded, unoccluded,
-                            true_ev, learned=learned, scale=scale)
+                            true_ev, learned=learned, scale=scale, exposure_weight=exposure_weight)

@@ -216,6 +216,9 @@ class Ablation:
             (:func:`hdrnet.models.candidates.mean_where_clipped`).
         clip_test: the fits replace a clipped reference's flows only where their warps of the
             darker neighbours clip there too (:func:`hdrnet.models.unseen.clip_agreement`).
+        exposure_weight: the merge's prior weighs candidates brighter than the reference up by
+            their exposure (:data:`hdrnet.models.candidates.EXPOSURE_WEIGHT`).
+        denoise: the merged HDR is filtered by its own noise level (:mod:`hdrnet.models.denoise`).
     """
 
     unseen_fill: bool = True
@@ -234,3 +237,5 @@ class Ablation:
     sharp_warp: bool = True
     clipped_mean: bool = True
     clip_test: bool = True
+    exposure_weight: bool = True
+    denoise: bool = True

@@ -19,6 +19,7 @@ from torch import Tensor, nn
 from hdrnet.cycle import frames_per_sample, group_offsets
 from hdrnet.models import unseen
 from hdrnet.models.candidates import merge_candidates
+from hdrnet.models.denoise import denoise_window
 from hdrnet.models.flow_net import MultiExposureFlowNet
 from hdrnet.models.global_motion import fill_global_motion, window_motions, with_global_candidate
 from hdrnet.models.heads import MergeHead, RefineHead
@@ -178,8 +179,7 @@ class HDRNet(nn.Module):
                    ablation: Ablation = FULL, images: tuple[Tensor, Tensor] | None = None,
                    on_grid: bool = False, rounds: int | None = None
                    ) -> tuple[Tensor, Tensor, list[Tensor]]:
-        """Flows a->b and b->a of a pair of frames, in one batched pass (two with the coarse
-        hypothesis).
+        """Flows a->b and b->a of a pair of frames, in one batched pass (two: coarse hypothesis).
 
         Args:
             lin_*, ldr_*: (B, 3, H, W) linear values and codes; ev_*: (B,).
@@ -305,19 +305,20 @@ class HDRNet(nn.Module):
         if tile is not None:
             from hdrnet.models.tiling import reconstruct_tiled
 
-            return {"hdr": reconstruct_tiled(self, frames, flows, tile, scales=scales,
-                                             ablation=ablation)}
-        if intermediates:  # the intermediate results are window tensors
-            frames, flows = frames.stacked(codes=False), flows.stacked()
-        out = self.reconstruct(frames, flows, scales=scales, ablation=ablation,
-                               intermediates=intermediates)
-        return {**out, **levels}
+            out = {"hdr": reconstruct_tiled(self, frames, flows, tile, scales=scales, ablation=ablation)}
+        else:
+            if intermediates:  # the intermediate results are window tensors
+                frames, flows = frames.stacked(codes=False), flows.stacked()
+            out = {**self.reconstruct(frames, flows, scales=scales, ablation=ablation,
+                                      intermediates=intermediates), **levels}
+        if ablation.denoise:  # the whole merged frame (a tiled one too) by its own noise level
+            out["hdr"] = denoise_window(out["hdr"], frames)
+        return out
 
     def window_flows(self, frames: Frames, scales: Scales = NATIVE, ablation: Ablation = FULL,
                      levels: bool = False) -> tuple[Flows, dict[str, list[Tensor]]]:
-        """All flows of a stacked window in one batched pass of the flow CNN: reference <->
-        every neighbour, and (for the unseen fill) the two same-exposure neighbours of each
-        missing exposure, a <-> b.
+        """All flows of a stacked window in one batched pass of the flow CNN: reference <-> every
+        neighbour and (unseen fill) each missing exposure's two same-exposure neighbours, a <-> b.
 
         Returns:
             the flows, and with ``levels`` the flow pyramid at full resolution, coarsest first,
@@ -359,9 +360,7 @@ class HDRNet(nn.Module):
                                              scales, ablation)
                          if self.fits_motion(ablation) and darker else (None, None))
         flows = Flows(ref_to, neighbours_to_window(f_to_src, m, b), between, motion, trust)
-        if not levels:
-            return flows, {}
-        return flows, {  # rows: ref->neighbours, then neighbours->ref
+        return flows, {} if not levels else {  # rows: ref->neighbours, then neighbours->ref
             "flow_levels_ref_to": [neighbours_to_window(lv[: m * b], m, b) for lv in pyramid],
             "flow_levels_to_ref": [neighbours_to_window(lv[m * b:], m, b) for lv in pyramid],
         }
@@ -481,7 +480,8 @@ class HDRNet(nn.Module):
                                     per_group(code_b), per_group(occ_a), per_group(occ_b),
                                     per_group(ev_k), learned=ablation.learned_merge,
                                     scale=self.merge.scale * scales.heads, clipped_mean=ablation.clipped_mean,
-                                    linear=(per_group(warp_a), per_group(warp_b)))
+                                    linear=(per_group(warp_a), per_group(warp_b)),
+                                    exposure_weight=ablation.exposure_weight)
         if not intermediates:
             return {"hdr": hdr}
         return {

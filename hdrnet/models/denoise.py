@@ -1,0 +1,190 @@
+"""The graph's last stage: a noise-adaptive, edge-preserving filter of the merged HDR.
+
+A merged pixel averages only a few noisy 8-bit samples (the reference and the warps of its
+neighbours), so the HDR keeps much of the cameras' noise, most of all in the shadows, which the
+μ-law tone map (shared/DESIGN.md) and a viewer's eye stretch. This stage filters the merged
+frame in that tone-mapped domain with a 5x5 bilateral filter whose range scale at each pixel
+is :data:`NOISE_MULTIPLE` times the frame's own noise level at that pixel's tone:
+
+- the noise level function is measured on the merged frame itself, per frame: the response of
+  Immerkær's 3x3 operator (J. Immerkær, "Fast noise variance estimation", CVIU 1996), which
+  cancels constant and linear image content, and its median per tone bin
+  (:func:`noise_levels`), so that edges and texture, a minority of a bin's pixels, move it
+  little;
+- so footage whose only noise is 8-bit quantisation is barely touched, and noisy footage is
+  smoothed by as much as its noise, more in the shadows than in the highlights where that is
+  what the frame shows;
+- edges well above the noise keep their weight apart, as in any bilateral filter, and pixels
+  at or beyond the saturation point 2^-EV_min are left as they are.
+
+No weights; ``Ablation(denoise=False)`` is the graph without it (quality.py's ``no_denoise``
+row; docs/quality_history.md, "A noise-adaptive filter of the merged HDR").
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor
+
+from hdrnet.models.inputs import Frames, window_frame, window_length
+from hdrnet.photometry import MU, clipped_floor, reference_band
+
+__all__ = ["NOISE_MULTIPLE", "RADIUS", "SIGMA_SPACE", "TONE_BINS", "noise_levels", "pixel_noise",
+           "bilateral", "denoise_hdr", "denoise_merged", "denoise_window"]
+
+#: the bilateral filter's range scale, in multiples of the noise level at a pixel's tone (the
+#: noise level as :func:`noise_levels` reads it). 8 pans with an object at 384x256, paired,
+#: slow motion, PSNR-T / PSNR-L: off 33.37 / 39.43 dB; 2: 34.76 / 40.28; 4: 36.35 / 40.96;
+#: 6: 36.78 / 40.89; 9: 36.85 / 40.40 (docs/quality_history.md)
+NOISE_MULTIPLE = 5.0
+#: the filter's half-width (a 5x5 window) and its spatial Gaussian's standard deviation
+RADIUS = 2
+SIGMA_SPACE = 1.0
+#: tone bins of the noise level function (equal widths of the μ-law domain [0, 1])
+TONE_BINS = 8
+#: a bin with fewer pixels takes the nearest filled bin's level
+MIN_BIN_PIXELS = 64
+#: each bin's median is taken over at most about this many responses (an even subsample)
+MEDIAN_SAMPLES = 20000
+#: the operator is evaluated on a grid of stride s in each direction, the smallest s that
+#: leaves at most this many positions (s = 1 up to 384x341; a 1080p frame: s = 4)
+NOISE_POSITIONS = 1 << 17
+#: rows per strip of the filter (bounded temporary memory, cache-sized passes)
+STRIP_ROWS = 64
+#: Immerkær's operator: the difference of two discrete Laplacians; on white noise of standard
+#: deviation s its response has standard deviation 6 s (the root of the weights' squares, 36)
+_IMMERKAER = ((1.0, -2.0, 1.0), (-2.0, 4.0, -2.0), (1.0, -2.0, 1.0))
+#: the median of |N(0, 1)|
+_HALF_NORMAL_MEDIAN = math.sqrt(2.0) * 0.4769362762044699  # sqrt(2) erfinv(1/2)
+
+
+def noise_levels(t: Tensor, bins: int = TONE_BINS) -> Tensor:
+    """The noise level function of tone-mapped frames ``t`` (B, C, H, W) in [0, 1]: (B, bins),
+    each bin's noise standard deviation, read as the median over the bin's pixels (by their
+    channel mean) of the channel mean of |Immerkær response| (on a grid of stride
+    :data:`NOISE_POSITIONS` sets), divided by 6 times the median of |N(0, 1)|. (That scale
+    is one channel's; for three independent channels the mean reads about 14 % high, which
+    :data:`NOISE_MULTIPLE` absorbs.) Bins with fewer than
+    :data:`MIN_BIN_PIXELS` pixels take the nearest filled bin's level; a frame too small for
+    the operator, or with no filled bin, gets 0 (no filtering)."""
+    b, c, h, w = t.shape
+    levels = torch.zeros(b, bins, dtype=t.dtype, device=t.device)
+    if h < 3 or w < 3:
+        return levels
+    t = t.detach()
+    s = max(1, math.ceil(math.sqrt((h - 2) * (w - 2) / NOISE_POSITIONS)))
+    hs, ws = -(-(h - 2) // s), -(-(w - 2) // s)  # positions 1, 1 + s, ... of each axis
+
+    def tap(dy: int, dx: int) -> Tensor:  # the pixels at offset (dy - 1, dx - 1) of each position
+        return t[..., dy:dy + (hs - 1) * s + 1:s, dx:dx + (ws - 1) * s + 1:s]
+
+    # the 3x3 operator as a sum of strided views (a depthwise convolution is 5x slower here)
+    response = sum(wt * tap(dy, dx) for dy, row in enumerate(_IMMERKAER) for dx, wt in enumerate(row))
+    response = response.abs().mean(1)  # [B, hs, ws]
+    tone = tap(1, 1).mean(1)
+    index = (tone * bins).long().clamp(0, bins - 1)
+    scale = 1.0 / (6.0 * _HALF_NORMAL_MEDIAN)
+    for i in range(b):
+        r, k = response[i].flatten(), index[i].flatten()
+        filled = torch.zeros(bins, dtype=torch.bool)
+        for j in range(bins):
+            sel = r[k == j]
+            if sel.numel() >= MIN_BIN_PIXELS:
+                sel = sel[:: max(1, sel.numel() // MEDIAN_SAMPLES)]
+                levels[i, j] = torch.quantile(sel, 0.5) * scale
+                filled[j] = True
+        if not bool(filled.any()):
+            continue
+        full = torch.nonzero(filled).flatten()
+        for j in torch.nonzero(~filled).flatten().tolist():
+            levels[i, j] = levels[i, full[(full - j).abs().argmin()]]
+    return levels
+
+
+def pixel_noise(t: Tensor, levels: Tensor) -> Tensor:
+    """Each pixel's noise level (B, 1, H, W): ``levels`` (B, bins) interpolated linearly between
+    the bins' centres at the pixel's tone (its channel mean of ``t``, (B, C, H, W))."""
+    bins = levels.shape[1]
+    pos = (t.detach().mean(1, keepdim=True) * bins - 0.5).clamp(0.0, bins - 1.0)
+    lo = pos.floor().long().clamp(0, bins - 1)
+    hi = (lo + 1).clamp(max=bins - 1)
+    table = levels.view(levels.shape[0], bins, 1, 1)
+    pick = lambda idx: torch.gather(table.expand(-1, -1, *idx.shape[-2:]), 1, idx)  # noqa: E731
+    return torch.lerp(pick(lo), pick(hi), pos - lo)
+
+
+def _bilateral_padded(padded: Tensor, sigma: Tensor, radius: int, sigma_space: float) -> Tensor:
+    """The bilateral filter of the centre of ``padded`` (B, C, h + 2r, w + 2r), range scale
+    ``sigma`` (B, 1, h, w) on the channels' summed absolute difference. -> (B, C, h, w).
+
+    Worked on the rows laid end to end, so that every neighbour is one contiguous view of the
+    flat padded strip (the columns between rows are computed and dropped); the exponent is
+    clipped at -30 (a weight of 1e-13), as exp of far lower values hits denormals, about 12x
+    slower here."""
+    r = radius
+    b, c, hp, wp = padded.shape
+    h, w = hp - 2 * r, wp - 2 * r
+    flat = padded.reshape(b, c, hp * wp)
+    start, n = r * wp + r, (h - 1) * wp + w  # the first centre, and the span of all centres
+    centre = flat[..., start:start + n]
+    inv = -0.5 / F.pad(sigma, (0, 2 * r)).reshape(b, 1, h * wp)[..., :n].clamp_min(1e-6).square()
+    num, den = centre, torch.ones_like(inv)
+    for dy in range(-r, r + 1):
+        for dx in range(-r, r + 1):
+            if dy == 0 and dx == 0:
+                continue
+            nb = flat[..., start + dy * wp + dx:start + dy * wp + dx + n]
+            dist = functools.reduce(torch.add, (nb - centre).abs().unbind(1)).unsqueeze(1)
+            weight = torch.exp((dist.square() * inv - (dx * dx + dy * dy) / (2.0 * sigma_space ** 2)
+                                ).clamp_min(-30.0))
+            den = den + weight
+            num = num + weight * nb
+    return F.pad(num / den, (0, 2 * r)).reshape(b, c, h, wp)[..., :w]
+
+
+def bilateral(t: Tensor, sigma: Tensor, radius: int = RADIUS, sigma_space: float = SIGMA_SPACE,
+              strip_rows: int = STRIP_ROWS) -> Tensor:
+    """Bilateral filter of ``t`` (B, C, H, W) with a per-pixel range scale ``sigma``
+    (B, 1, H, W) on the channels' summed absolute difference, a (2 radius + 1)^2 window and a
+    spatial Gaussian of ``sigma_space``; replicate padding at the frame's edges. Run in strips
+    of ``strip_rows`` rows (the same values as the whole frame at once)."""
+    r = radius
+    padded = F.pad(t, (r, r, r, r), mode="replicate")
+    h = t.shape[-2]
+    strips = [_bilateral_padded(padded[..., y:min(y + strip_rows, h) + 2 * r, :],
+                                sigma[..., y:y + strip_rows, :], r, sigma_space)
+              for y in range(0, h, strip_rows)]
+    return strips[0] if len(strips) == 1 else torch.cat(strips, -2)
+
+
+def denoise_hdr(hdr: Tensor, ev_min: Tensor, multiple: float = NOISE_MULTIPLE) -> Tensor:
+    """``hdr`` (B, 3, H, W, EV-0 units) filtered in the μ-law domain of its saturation point
+    2^-ev_min (``ev_min`` (B,)) by the bilateral filter with range scale ``multiple`` times the
+    frame's noise level at each pixel's tone; pixels at or beyond the saturation point keep
+    their value."""
+    to_unit = torch.exp2(ev_min).view(-1, 1, 1, 1)
+    h = hdr * to_unit
+    t = torch.log1p(MU * h.clamp(0.0, 1.0)) / math.log1p(MU)
+    sigma = multiple * pixel_noise(t, noise_levels(t))
+    filtered = torch.expm1(bilateral(t, sigma) * math.log1p(MU)) / MU
+    return torch.where(h >= 1.0, hdr, filtered / to_unit)
+
+
+def denoise_merged(hdr: Tensor, ref_lin: Tensor, ev_ref: Tensor, ev_min: Tensor) -> Tensor:
+    """:func:`denoise_hdr` of a merged frame, then the merge's own guarantees again: never below
+    what a clipped reference proves, never far from a well-exposed one
+    (:func:`~hdrnet.photometry.clipped_floor`, :func:`~hdrnet.photometry.reference_band`;
+    ``ref_lin`` (B, 3, H, W), ``ev_ref`` (B,))."""
+    return reference_band(clipped_floor(denoise_hdr(hdr, ev_min), ref_lin, ev_ref), ref_lin, ev_ref)
+
+
+def denoise_window(hdr: Tensor, frames: Frames) -> Tensor:
+    """:func:`denoise_merged` of the HDR (B, 3, H, W) merged from the window ``frames``
+    (:class:`~hdrnet.models.inputs.Frames`, stacked or per frame; their linear values and EVs)."""
+    c = window_length(frames.lin) // 2
+    ev = frames.ev
+    return denoise_merged(hdr, window_frame(frames.lin, c), ev[:, c], ev.amin(1))

@@ -1,0 +1,126 @@
+"""The merged HDR's noise filter (hdrnet/models/denoise.py) and the merge prior's exposure weight."""
+
+import math
+
+import pytest
+import torch
+import torch.nn.functional as F
+from conftest import tiny_net
+
+from hdrnet.models.denoise import (
+    _IMMERKAER,
+    bilateral,
+    denoise_hdr,
+    noise_levels,
+    pixel_noise,
+)
+from hdrnet.models.inputs import Ablation, Frames
+from hdrnet.models.network import CANONICAL
+from hdrnet.photometry import MU
+
+
+def _tone(h: torch.Tensor) -> torch.Tensor:
+    return torch.log1p(MU * h.clamp(0, 1)) / math.log1p(MU)
+
+
+def _noisy(level: float, size=(96, 128), seed: int = 0) -> tuple[torch.Tensor, torch.Tensor]:
+    """A smooth ramp of tones 0.2 .. 0.8 and the same with white noise of std ``level``."""
+    g = torch.Generator().manual_seed(seed)
+    clean = torch.linspace(0.2, 0.8, size[1]).expand(1, 3, *size).clone()
+    return clean, clean + level * torch.randn(clean.shape, generator=g)
+
+
+@pytest.mark.parametrize("level", [0.004, 0.02])
+def test_the_noise_level_function_reads_the_noise_of_a_frame(level):
+    """White noise of a known level on a ramp (which the operator cancels): every filled bin
+    reads the level, about 14 % high (the channel mean's median, as documented)."""
+    _, noisy = _noisy(level)
+    levels = noise_levels(noisy)
+    assert levels.shape == (1, 8)
+    ratio = levels[0, 2:6] / level  # the ramp's tones fill bins 1 .. 6; edges bins are partial
+    assert ((ratio > 1.0) & (ratio < 1.3)).all(), ratio
+
+
+def test_the_strided_operator_is_the_3x3_convolution_and_large_frames_read_alike():
+    t = torch.rand(1, 3, 40, 50, generator=torch.Generator().manual_seed(1))
+    kernel = torch.tensor(_IMMERKAER).expand(3, 1, 3, 3)
+    direct = F.conv2d(t, kernel, groups=3).abs().mean(1).flatten()
+    # one bin holds every pixel: its level is the median of the direct response, scaled
+    level = noise_levels(t, bins=1)[0, 0]
+    expected = torch.quantile(direct, 0.5) / (6 * math.sqrt(2) * torch.erfinv(torch.tensor(0.5)))
+    torch.testing.assert_close(level, expected)
+    _, small = _noisy(0.01, (256, 256))
+    _, large = _noisy(0.01, (1080, 1920))  # read on a grid of stride 4
+    torch.testing.assert_close(noise_levels(large)[0, 3:5], noise_levels(small)[0, 3:5], rtol=0.08, atol=0)
+
+
+def test_pixel_noise_interpolates_between_bin_centres():
+    levels = torch.tensor([[0.0, 1.0]])  # bins centred on tones 0.25 and 0.75
+    t = torch.tensor([0.1, 0.25, 0.5, 0.75, 0.9]).view(1, 1, 1, 5).expand(1, 3, 1, 5)
+    torch.testing.assert_close(pixel_noise(t, levels).flatten(), torch.tensor([0.0, 0.0, 0.5, 1.0, 1.0]))
+
+
+def test_the_filter_in_strips_equals_the_whole_frame():
+    t = torch.rand(2, 3, 37, 29, generator=torch.Generator().manual_seed(2))
+    sigma = torch.rand(2, 1, 37, 29, generator=torch.Generator().manual_seed(3)) * 0.2
+    torch.testing.assert_close(bilateral(t, sigma, strip_rows=5), bilateral(t, sigma, strip_rows=64),
+                               rtol=0, atol=0)
+
+
+def test_the_filter_removes_noise_keeps_an_edge_and_leaves_clean_and_clipped_pixels():
+    """In the tone-mapped domain: the noise of a flat region falls several-fold, a step far above
+    the noise stays a step, a noiseless ramp barely moves, clipped pixels keep their value."""
+    g = torch.Generator().manual_seed(4)
+    tone = torch.full((1, 3, 64, 64), 0.4)
+    tone[..., 32:, :] = 0.6  # a step of 0.2 between rows 31 and 32
+    noisy_t = tone + 0.01 * torch.randn(tone.shape, generator=g)
+    hdr = torch.expm1(noisy_t * math.log1p(MU)) / MU * 4.0  # EV-0 units, saturation 4 (EV_min -2)
+    ev_min = torch.tensor([-2.0])
+    out_t = _tone(denoise_hdr(hdr, ev_min) / 4.0)
+    flat = (slice(None), slice(None), slice(4, 28), slice(4, 60))
+    assert (out_t[flat] - 0.4).std() < 0.35 * (noisy_t[flat] - 0.4).std()
+    assert abs(out_t[..., 30, :].mean() - 0.4) < 0.01 and abs(out_t[..., 33, :].mean() - 0.6) < 0.01
+
+    _, ramp = _noisy(0.0, (64, 64))
+    ramp = (torch.round(ramp * 255) / 255)  # noiseless but quantised
+    clean = torch.expm1(ramp * math.log1p(MU)) / MU * 4.0
+    clean[..., :8, :8] = 9.0  # clipped (beyond the saturation point 4)
+    out = denoise_hdr(clean, ev_min)
+    assert (_tone(out / 4.0) - _tone(clean / 4.0)).abs().max() < 2 / 255
+    assert torch.equal(out[..., :8, :8], clean[..., :8, :8])
+
+
+def test_the_graph_filters_its_merged_frame_and_ablation_switches_it_off():
+    net = tiny_net(2)
+    g = torch.Generator().manual_seed(5)
+    lin = (torch.rand(1, 3, 3, 48, 48, generator=g) * 0.5).clamp(0, 1)
+    frames = Frames(CANONICAL.forward(lin), lin, torch.tensor([[1.0, -2.0, 1.0]]))
+    with torch.no_grad():
+        raw = net(frames, ablation=Ablation(denoise=False))["hdr"]
+        filtered = net(frames)["hdr"]
+    assert not torch.allclose(raw, filtered)
+    # the noise of this random frame is smoothed: the filtered frame varies less
+    assert (filtered[..., 1:, :] - filtered[..., :-1, :]).abs().mean() < \
+        (raw[..., 1:, :] - raw[..., :-1, :]).abs().mean()
+
+
+def test_the_merge_prior_weighs_brighter_candidates_by_their_exposure():
+    """A dark reference and three brighter candidates (the refined exposure and two warps, 3
+    stops brighter), all well exposed but measuring different radiances: the prior's merge is
+    the hat-weighted mean with the brighter ones weighing 2^3 times more."""
+    net = tiny_net(2)
+    h, w = 4, 4
+    ref_hdr, other_hdr = 0.2, 0.21  # EV-0 units: codes inside the hat's top and the band
+    ev_ref, ev_k = torch.tensor([-2.0]), torch.tensor([[1.0]])
+    ref = torch.full((1, 3, h, w), ref_hdr * 2.0 ** -2)
+    other = CANONICAL.forward(torch.full((1, 1, 3, h, w), other_hdr * 2.0))
+    occ = torch.zeros(1, 1, 1, h, w)
+    with torch.no_grad():
+        weighted = net.merge_candidates(ref, ev_ref, other, other, other, occ, occ, ev_k,
+                                        learned=False)
+        plain = net.merge_candidates(ref, ev_ref, other, other, other, occ, occ, ev_k,
+                                     learned=False, exposure_weight=False)
+    torch.testing.assert_close(weighted, torch.full_like(weighted, (ref_hdr + 24 * other_hdr) / 25),
+                               rtol=1e-4, atol=0)
+    torch.testing.assert_close(plain, torch.full_like(plain, (ref_hdr + 3 * other_hdr) / 4),
+                               rtol=1e-4, atol=0)
