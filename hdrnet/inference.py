@@ -24,7 +24,7 @@ from torch import Tensor
 
 from hdrnet import validation
 from hdrnet.cycle import check_cycle, window_indices
-from hdrnet.models.inputs import Flows, Frames, Scales
+from hdrnet.models.inputs import Ablation, Flows, Frames, Scales
 from hdrnet.models.network import HDRNet, match_gains
 from hdrnet.photometry import Response, get_response, linearize
 from hdrnet.validation import CheckpointError
@@ -165,12 +165,17 @@ class Reconstructor:
             :mod:`hdrnet.models.tiling`) so that memory does not grow with the frame; 0 never tiles;
             None (default) tiles frames larger than AUTO_TILE_PIXELS with DEFAULT_TILE on the
             CPU and never on a GPU (a 4K frame untiled needs about 9 GB there).
+        denoise: the graph's last stage, the merged frame's noise filter
+            (:mod:`hdrnet.models.denoise`); False keeps the merge's own noise and grain.
     """
 
     def __init__(self, model: HDRNet | str | Path | None = None, num_exposures: int = 2,
                  device: str | torch.device = "cpu", precision: str = "fp32",
                  threads: int | None = None, scale: int | tuple[int, int] | None = None,
-                 tile: int | None = None) -> None:
+                 tile: int | None = None, denoise: bool = True) -> None:
+        if not isinstance(denoise, bool):
+            raise ValueError(f"denoise must be True or False, got {denoise!r}")
+        self.ablation = Ablation(denoise=denoise)
         if tile is not None and (isinstance(tile, bool) or not isinstance(tile, int)
                                  or tile < 0):
             raise ValueError(f"tile must be None, 0 or a positive number of pixels, got {tile!r}")
@@ -282,7 +287,8 @@ class Reconstructor:
                 hdr = self.net(window, Flows(tuple(f for f, _ in flows),
                                              tuple(b for _, b in flows), between, motion,
                                              trust),
-                               scales=scale, tile=self._tile(h, w), intermediates=False)["hdr"]
+                               scales=scale, tile=self._tile(h, w), intermediates=False,
+                               ablation=self.ablation)["hdr"]
             yield n, hdr[0].float().cpu()
             # keep only what later windows can still use: memory stays flat
             lowest = n + 1 - (k - 1)
@@ -375,5 +381,6 @@ class Reconstructor:
         response = get_response(response)
         with torch.inference_mode(), self._autocast():
             ldr = ldr.to(self.device)
-            out = self.net(Frames(ldr, linearize(ldr, response), ev.to(self.device)))
+            out = self.net(Frames(ldr, linearize(ldr, response), ev.to(self.device)),
+                           ablation=self.ablation)
         return out["hdr"].float().cpu()

@@ -124,3 +124,17 @@ def test_the_merge_prior_weighs_brighter_candidates_by_their_exposure():
                                rtol=1e-4, atol=0)
     torch.testing.assert_close(plain, torch.full_like(plain, (ref_hdr + 3 * other_hdr) / 4),
                                rtol=1e-4, atol=0)
+
+
+def test_the_reconstructor_runs_the_filter_unless_told_not_to():
+    from hdrnet.inference import Reconstructor
+
+    net = tiny_net(2)
+    g = torch.Generator().manual_seed(7)
+    frames = (torch.rand(4, 40, 56, 3, generator=g) * 0.6).numpy()  # noisy codes
+    evs = [-2.0, 1.0, -2.0, 1.0]
+    with_filter = Reconstructor(net).reconstruct(frames, evs)
+    without = Reconstructor(net, denoise=False).reconstruct(frames, evs)
+    assert with_filter.shape == without.shape and not torch.allclose(with_filter, without)
+    with pytest.raises(ValueError, match="denoise"):
+        Reconstructor(net, denoise="no")

@@ -53,6 +53,8 @@ def build_parser() -> CommandParser:
     p.add_argument("--threads", type=positive_int, default=None, help="torch CPU threads")
     p.add_argument("--scale", type=power_of_two, default=None,
                    help="flow/head resolution factor (default: automatic by frame size)")
+    p.add_argument("--no-denoise", action="store_true",
+                   help="skip the merged frames' noise filter (keeps the cameras' grain)")
     p.add_argument("--float32", action="store_true", help="write float32 EXRs (default half)")
     p.add_argument("--compression", default="piz", choices=["piz", "zip", "dwaa", "none"])
     p.add_argument("--preview", action="store_true",
@@ -159,7 +161,8 @@ def _reconstruct(args: Namespace, opened: list) -> int:
         todo = plan.todo
         k = len(set(seq.exposures))
         rec = Reconstructor(args.model, num_exposures=k, device=args.device,
-                            precision=args.precision, threads=args.threads, scale=args.scale)
+                            precision=args.precision, threads=args.threads, scale=args.scale,
+                            denoise=not args.no_denoise)
         fps, nits = _video_options(args, seq)
     except (InputError, CheckpointError, ValueError, OSError) as exc:
         print(f"hdrnet reconstruct: error: {one_line(exc)}", file=sys.stderr)
