@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import functools
 import math
+from collections.abc import Callable, Iterator
 
 import torch
 import torch.nn.functional as F
@@ -146,32 +147,51 @@ def _bilateral_padded(padded: Tensor, sigma: Tensor, radius: int, sigma_space: f
     return F.pad(num / den, (0, 2 * r)).reshape(b, c, h, wp)[..., :w]
 
 
+def _strips(t: Tensor, radius: int, strip_rows: int) -> Iterator[tuple[int, int, Tensor]]:
+    """(y0, y1, rows y0 - r .. y1 + r of ``t`` (B, C, H, W)) per strip of ``strip_rows`` rows,
+    padded by ``radius`` on every side as the whole frame would be (replicate): only one
+    strip's padded copy exists at a time."""
+    h = t.shape[-2]
+    for y0 in range(0, h, strip_rows):
+        y1 = min(y0 + strip_rows, h)
+        rows = torch.arange(y0 - radius, y1 + radius, device=t.device).clamp(0, h - 1)
+        yield y0, y1, F.pad(t.index_select(-2, rows), (radius, radius, 0, 0), mode="replicate")
+
+
 def bilateral(t: Tensor, sigma: Tensor, radius: int = RADIUS, sigma_space: float = SIGMA_SPACE,
               strip_rows: int = STRIP_ROWS) -> Tensor:
     """Bilateral filter of ``t`` (B, C, H, W) with a per-pixel range scale ``sigma``
     (B, 1, H, W) on the channels' summed absolute difference, a (2 radius + 1)^2 window and a
     spatial Gaussian of ``sigma_space``; replicate padding at the frame's edges. Run in strips
     of ``strip_rows`` rows (the same values as the whole frame at once)."""
-    r = radius
-    padded = F.pad(t, (r, r, r, r), mode="replicate")
-    h = t.shape[-2]
-    strips = [_bilateral_padded(padded[..., y:min(y + strip_rows, h) + 2 * r, :],
-                                sigma[..., y:y + strip_rows, :], r, sigma_space)
-              for y in range(0, h, strip_rows)]
-    return strips[0] if len(strips) == 1 else torch.cat(strips, -2)
+    return torch.cat([_bilateral_padded(strip, sigma[..., y0:y1, :], radius, sigma_space)
+                      for y0, y1, strip in _strips(t, radius, strip_rows)], -2)
 
 
-def denoise_hdr(hdr: Tensor, ev_min: Tensor, multiple: float = NOISE_MULTIPLE) -> Tensor:
+def denoise_hdr(hdr: Tensor, ev_min: Tensor, multiple: float = NOISE_MULTIPLE,
+                finish: Callable[[Tensor, int, int], Tensor] | None = None) -> Tensor:
     """``hdr`` (B, 3, H, W, EV-0 units) filtered in the μ-law domain of its saturation point
     2^-ev_min (``ev_min`` (B,)) by the bilateral filter with range scale ``multiple`` times the
     frame's noise level at each pixel's tone; pixels at or beyond the saturation point keep
-    their value."""
+    their value. Strip by strip after the noise level function (a 4K frame: two frame-sized
+    tensors besides ``hdr``, the tone-mapped frame and the result); ``finish(part, y0, y1)``,
+    if given, is applied to each strip's rows y0..y1 of the result."""
     to_unit = torch.exp2(ev_min).view(-1, 1, 1, 1)
-    h = hdr * to_unit
-    t = torch.log1p(MU * h.clamp(0.0, 1.0)) / math.log1p(MU)
-    sigma = multiple * pixel_noise(t, noise_levels(t))
-    filtered = torch.expm1(bilateral(t, sigma) * math.log1p(MU)) / MU
-    return torch.where(h >= 1.0, hdr, filtered / to_unit)
+    t = torch.log1p(MU * (hdr * to_unit).clamp(0.0, 1.0)) / math.log1p(MU)
+    levels = noise_levels(t)
+    # inference writes each strip into the result; autograd gets the strips concatenated
+    out, parts = (None, []) if torch.is_grad_enabled() else (torch.empty_like(hdr), None)
+    for y0, y1, strip in _strips(t, RADIUS, STRIP_ROWS):
+        sigma = multiple * pixel_noise(t[..., y0:y1, :], levels)
+        filtered = torch.expm1(_bilateral_padded(strip, sigma, RADIUS, SIGMA_SPACE) * math.log1p(MU))
+        own = hdr[..., y0:y1, :]
+        part = torch.where(own * to_unit >= 1.0, own, filtered / (MU * to_unit))
+        part = part if finish is None else finish(part, y0, y1)
+        if out is None:
+            parts.append(part)
+        else:
+            out[..., y0:y1, :] = part
+    return torch.cat(parts, -2) if out is None else out
 
 
 def denoise_merged(hdr: Tensor, ref_lin: Tensor, ev_ref: Tensor, ev_min: Tensor) -> Tensor:
@@ -179,7 +199,11 @@ def denoise_merged(hdr: Tensor, ref_lin: Tensor, ev_ref: Tensor, ev_min: Tensor)
     what a clipped reference proves, never far from a well-exposed one
     (:func:`~hdrnet.photometry.clipped_floor`, :func:`~hdrnet.photometry.reference_band`;
     ``ref_lin`` (B, 3, H, W), ``ev_ref`` (B,))."""
-    return reference_band(clipped_floor(denoise_hdr(hdr, ev_min), ref_lin, ev_ref), ref_lin, ev_ref)
+    def finish(part: Tensor, y0: int, y1: int) -> Tensor:
+        ref = ref_lin[..., y0:y1, :]
+        return reference_band(clipped_floor(part, ref, ev_ref), ref, ev_ref)
+
+    return denoise_hdr(hdr, ev_min, finish=finish)
 
 
 def denoise_window(hdr: Tensor, frames: Frames) -> Tensor:
