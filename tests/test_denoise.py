@@ -16,11 +16,7 @@ from hdrnet.models.denoise import (
 )
 from hdrnet.models.inputs import Ablation, Frames
 from hdrnet.models.network import CANONICAL
-from hdrnet.photometry import MU
-
-
-def _tone(h: torch.Tensor) -> torch.Tensor:
-    return torch.log1p(MU * h.clamp(0, 1)) / math.log1p(MU)
+from hdrnet.photometry import mu_law, mu_law_inverse
 
 
 def _noisy(level: float, size=(96, 128), seed: int = 0) -> tuple[torch.Tensor, torch.Tensor]:
@@ -74,19 +70,19 @@ def test_the_filter_removes_noise_keeps_an_edge_and_leaves_clean_and_clipped_pix
     tone = torch.full((1, 3, 64, 64), 0.4)
     tone[..., 32:, :] = 0.6  # a step of 0.2 between rows 31 and 32
     noisy_t = tone + 0.01 * torch.randn(tone.shape, generator=g)
-    hdr = torch.expm1(noisy_t * math.log1p(MU)) / MU * 4.0  # EV-0 units, saturation 4 (EV_min -2)
+    hdr = mu_law_inverse(noisy_t) * 4.0  # EV-0 units, saturation 4 (EV_min -2)
     ev_min = torch.tensor([-2.0])
-    out_t = _tone(denoise_hdr(hdr, ev_min) / 4.0)
+    out_t = mu_law(denoise_hdr(hdr, ev_min) / 4.0)
     flat = (slice(None), slice(None), slice(4, 28), slice(4, 60))
     assert (out_t[flat] - 0.4).std() < 0.35 * (noisy_t[flat] - 0.4).std()
     assert abs(out_t[..., 30, :].mean() - 0.4) < 0.01 and abs(out_t[..., 33, :].mean() - 0.6) < 0.01
 
     _, ramp = _noisy(0.0, (64, 64))
     ramp = (torch.round(ramp * 255) / 255)  # noiseless but quantised
-    clean = torch.expm1(ramp * math.log1p(MU)) / MU * 4.0
+    clean = mu_law_inverse(ramp) * 4.0
     clean[..., :8, :8] = 9.0  # clipped (beyond the saturation point 4)
     out = denoise_hdr(clean, ev_min)
-    assert (_tone(out / 4.0) - _tone(clean / 4.0)).abs().max() < 2 / 255
+    assert (mu_law(out / 4.0) - mu_law(clean / 4.0)).abs().max() < 2 / 255
     assert torch.equal(out[..., :8, :8], clean[..., :8, :8])
 
 

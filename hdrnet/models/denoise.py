@@ -32,7 +32,7 @@ import torch.nn.functional as F
 from torch import Tensor
 
 from hdrnet.models.inputs import Frames, window_frame, window_length
-from hdrnet.photometry import MU, clipped_floor, reference_band
+from hdrnet.photometry import clipped_floor, mu_law_inverse, reference_band, tonemapped
 
 __all__ = ["NOISE_MULTIPLE", "RADIUS", "SIGMA_SPACE", "TONE_BINS", "noise_levels", "pixel_noise",
            "bilateral", "denoise_hdr", "denoise_merged", "denoise_window"]
@@ -177,15 +177,15 @@ def denoise_hdr(hdr: Tensor, ev_min: Tensor, multiple: float = NOISE_MULTIPLE,
     tensors besides ``hdr``, the tone-mapped frame and the result); ``finish(part, y0, y1)``,
     if given, is applied to each strip's rows y0..y1 of the result."""
     to_unit = torch.exp2(ev_min).view(-1, 1, 1, 1)
-    t = torch.log1p(MU * (hdr * to_unit).clamp(0.0, 1.0)) / math.log1p(MU)
+    t = tonemapped(hdr, ev_min)
     levels = noise_levels(t)
     # inference writes each strip into the result; autograd gets the strips concatenated
     out, parts = (None, []) if torch.is_grad_enabled() else (torch.empty_like(hdr), None)
     for y0, y1, strip in _strips(t, RADIUS, STRIP_ROWS):
         sigma = multiple * pixel_noise(t[..., y0:y1, :], levels)
-        filtered = torch.expm1(_bilateral_padded(strip, sigma, RADIUS, SIGMA_SPACE) * math.log1p(MU))
+        filtered = mu_law_inverse(_bilateral_padded(strip, sigma, RADIUS, SIGMA_SPACE)) / to_unit
         own = hdr[..., y0:y1, :]
-        part = torch.where(own * to_unit >= 1.0, own, filtered / (MU * to_unit))
+        part = torch.where(own * to_unit >= 1.0, own, filtered)
         part = part if finish is None else finish(part, y0, y1)
         if out is None:
             parts.append(part)
