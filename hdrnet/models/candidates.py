@@ -28,7 +28,9 @@ CLIPPED_MEAN_CODES = (0.95, 0.99)
 #: darker candidates keep the hat prior: weighting those down too (a bright reference over its
 #: darker neighbours) cost its frames 0.4 dB PSNR-T. 8 pans with an object at 384x256, paired,
 #: 2 exposures, PSNR-T slow / fast 33.26 / 32.70 -> 33.37 / 32.78 dB (dark-reference frames
-#: 34.29 -> 34.50 slow); 1: 33.37, 2: 33.36 (slow); docs/quality_history.md
+#: 34.29 -> 34.50 slow); 1: 33.37, 2: 33.36 (slow). After the noise filter
+#: (:mod:`hdrnet.models.denoise`) a tie for 2 exposures; for 3, slow, +0.31 dB PSNR-T and
+#: -0.35 dB PSNR-L (docs/quality_history.md)
 EXPOSURE_WEIGHT = 1.0
 
 
