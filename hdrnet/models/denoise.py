@@ -40,7 +40,8 @@ __all__ = ["NOISE_MULTIPLE", "RADIUS", "SIGMA_SPACE", "TONE_BINS", "noise_levels
 #: the bilateral filter's range scale, in multiples of the noise level at a pixel's tone (the
 #: noise level as :func:`noise_levels` reads it). 8 pans with an object at 384x256, paired,
 #: slow motion, PSNR-T / PSNR-L: off 33.37 / 39.43 dB; 2: 34.76 / 40.28; 4: 36.35 / 40.96;
-#: 6: 36.78 / 40.89; 9: 36.85 / 40.40 (docs/quality_history.md)
+#: 6: 36.78 / 40.89; 9: 36.85 / 40.40 (a scratch version); 5, as committed: 36.61 / 40.99
+#: (docs/quality_history.md)
 NOISE_MULTIPLE = 5.0
 #: the filter's half-width (a 5x5 window) and its spatial Gaussian's standard deviation
 RADIUS = 2
