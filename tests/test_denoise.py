@@ -7,13 +7,7 @@ import torch
 import torch.nn.functional as F
 from conftest import tiny_net
 
-from hdrnet.models.denoise import (
-    _IMMERKAER,
-    bilateral,
-    denoise_hdr,
-    noise_levels,
-    pixel_noise,
-)
+from hdrnet.models.denoise import _IMMERKAER, denoise_hdr, noise_levels, pixel_noise
 from hdrnet.models.inputs import Ablation, Frames
 from hdrnet.models.network import CANONICAL
 from hdrnet.photometry import mu_law, mu_law_inverse
@@ -56,11 +50,23 @@ def test_pixel_noise_interpolates_between_bin_centres():
     torch.testing.assert_close(pixel_noise(t, levels).flatten(), torch.tensor([0.0, 0.0, 0.5, 1.0, 1.0]))
 
 
-def test_the_filter_in_strips_equals_the_whole_frame():
-    t = torch.rand(2, 3, 37, 29, generator=torch.Generator().manual_seed(2))
-    sigma = torch.rand(2, 1, 37, 29, generator=torch.Generator().manual_seed(3)) * 0.2
-    torch.testing.assert_close(bilateral(t, sigma, strip_rows=5), bilateral(t, sigma, strip_rows=64),
-                               rtol=0, atol=0)
+def test_the_filter_in_strips_equals_the_whole_frame(monkeypatch):
+    """Strips of 5 rows against one strip for the whole frame, when the result is written strip
+    by strip (inference) and when the strips are concatenated (autograd)."""
+    import hdrnet.models.denoise as denoise
+
+    g = torch.Generator().manual_seed(2)
+    hdr = torch.rand(2, 3, 37, 29, generator=g) * 5.0  # some pixels beyond saturation (4)
+    ev_min = torch.tensor([-2.0, -2.0])
+    with torch.no_grad():
+        whole = denoise_hdr(hdr, ev_min)
+    monkeypatch.setattr(denoise, "STRIP_ROWS", 5)
+    with torch.no_grad():
+        written = denoise_hdr(hdr, ev_min)
+    concatenated = denoise_hdr(hdr.requires_grad_(), ev_min)
+    assert not torch.equal(whole, hdr)  # it filtered something
+    torch.testing.assert_close(written, whole, rtol=0, atol=0)
+    torch.testing.assert_close(concatenated.detach(), whole, rtol=0, atol=0)
 
 
 def test_the_filter_removes_noise_keeps_an_edge_and_leaves_clean_and_clipped_pixels():

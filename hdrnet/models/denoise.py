@@ -35,7 +35,7 @@ from hdrnet.models.inputs import Frames, window_frame, window_length
 from hdrnet.photometry import clipped_floor, mu_law_inverse, reference_band, tonemapped
 
 __all__ = ["NOISE_MULTIPLE", "RADIUS", "SIGMA_SPACE", "TONE_BINS", "noise_levels", "pixel_noise",
-           "bilateral", "denoise_hdr", "denoise_merged", "denoise_window"]
+           "denoise_hdr", "denoise_merged", "denoise_window"]
 
 #: the bilateral filter's range scale, in multiples of the noise level at a pixel's tone (the
 #: noise level as :func:`noise_levels` reads it). 8 pans with an object at 384x256, paired,
@@ -157,16 +157,6 @@ def _strips(t: Tensor, radius: int, strip_rows: int) -> Iterator[tuple[int, int,
         y1 = min(y0 + strip_rows, h)
         rows = torch.arange(y0 - radius, y1 + radius, device=t.device).clamp(0, h - 1)
         yield y0, y1, F.pad(t.index_select(-2, rows), (radius, radius, 0, 0), mode="replicate")
-
-
-def bilateral(t: Tensor, sigma: Tensor, radius: int = RADIUS, sigma_space: float = SIGMA_SPACE,
-              strip_rows: int = STRIP_ROWS) -> Tensor:
-    """Bilateral filter of ``t`` (B, C, H, W) with a per-pixel range scale ``sigma``
-    (B, 1, H, W) on the channels' summed absolute difference, a (2 radius + 1)^2 window and a
-    spatial Gaussian of ``sigma_space``; replicate padding at the frame's edges. Run in strips
-    of ``strip_rows`` rows (the same values as the whole frame at once)."""
-    return torch.cat([_bilateral_padded(strip, sigma[..., y0:y1, :], radius, sigma_space)
-                      for y0, y1, strip in _strips(t, radius, strip_rows)], -2)
 
 
 def denoise_hdr(hdr: Tensor, ev_min: Tensor, multiple: float = NOISE_MULTIPLE,
