@@ -265,8 +265,10 @@ def test_untrained_hdrnet_with_zero_flow_is_the_classical_merge(ev_ref: float) -
     ldr = CANONICAL.forward(lin)
     zero = torch.zeros(1, 3, 2, 32, 32)
     with torch.no_grad():
-        out = _reconstruct(net, ldr, evs, lin, zero, zero, ablation=Ablation(clipped_mean=False))
-        with_mean = _reconstruct(net, ldr, evs, lin, zero, zero)["hdr"]
+        # the merge itself: reconstruct's noise filter of the merged HDR off
+        out = _reconstruct(net, ldr, evs, lin, zero, zero,
+                           ablation=Ablation(clipped_mean=False, denoise=False))
+        with_mean = _reconstruct(net, ldr, evs, lin, zero, zero, ablation=Ablation(denoise=False))["hdr"]
     clipped = CANONICAL.forward(lin[:, 1]).amax(1, keepdim=True) > CLIPPED_MEAN_CODES[0]
     assert torch.equal(with_mean * ~clipped, out["hdr"] * ~clipped)
     if ev_ref < ev_nb:  # a dark reference: nothing moves

@@ -50,8 +50,11 @@ def test_tiled_equals_untiled(size, tile, one_thread):
         full = net(frames, flows)["hdr"]
         tiled = net(frames, flows, tile=tile)["hdr"]  # both end with the whole frame's noise filter
         unfiltered = net(frames, flows, ablation=Ablation(denoise=False))["hdr"]
-        merged = reconstruct_tiled(net, frames, flows, tile)  # the tiles' merge, before the filter
-        bare = reconstruct_tiled(net, frames, flows, tile, margin=0)
+        raw = Ablation(denoise=False)  # the tiles' merge, before the filter
+        merged = reconstruct_tiled(net, frames, flows, tile, ablation=raw)
+        bare = reconstruct_tiled(net, frames, flows, tile, margin=0, ablation=raw)
+        # reconstruct_tiled filters the assembled frame itself, as the forward's tiled path does
+        assert torch.equal(reconstruct_tiled(net, frames, flows, tile), tiled)
     assert tiled.shape == full.shape
     assert _rel(tiled, full) <= TILE_TOLERANCE and _rel(merged, unfiltered) <= TILE_TOLERANCE
     # the margins matter: without context the tile edges differ (seams)
@@ -66,9 +69,9 @@ def test_motion_margin_is_needed(monkeypatch, one_thread):
     net, frames, flows = _window(96, 160, seed=1, motion=30.0)
     with torch.inference_mode():
         full = net(frames, flows, ablation=Ablation(denoise=False))["hdr"]  # as the tiles merge
-        with_motion = reconstruct_tiled(net, frames, flows, 40, margin=8)
+        with_motion = reconstruct_tiled(net, frames, flows, 40, margin=8, ablation=Ablation(denoise=False))
         monkeypatch.setattr(tiling, "WARP_SUPPORT", -math.ceil(float(flows.ref_to.abs().max())))
-        without = reconstruct_tiled(net, frames, flows, 40, margin=8)
+        without = reconstruct_tiled(net, frames, flows, 40, margin=8, ablation=Ablation(denoise=False))
     # warps that read past a crop without the motion margin go wrong by far more
     assert _rel(without, full) > 10 * _rel(with_motion, full)
 

@@ -7,9 +7,10 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
+from hdrnet.models.denoise import denoise_merged
 from hdrnet.models.heads import MergeHead
 from hdrnet.models.occlusion import warp_agreement
-from hdrnet.photometry import CANONICAL, clip_consistency, clipped_floor, hat_weight, reference_band
+from hdrnet.photometry import CANONICAL, clip_consistency, hat_weight, merge_limits
 
 __all__ = ["merge_candidates", "merge_true_exposures", "mean_where_clipped", "DARK_TIE_BREAK",
            "DARK_TIE_SHARPNESS", "CLIPPED_MEAN_CODES", "EXPOSURE_WEIGHT"]
@@ -38,7 +39,7 @@ def merge_candidates(head: MergeHead, ref_lin: Tensor, ev_ref: Tensor, missing: 
                      code_a: Tensor, code_b: Tensor, occ_a: Tensor, occ_b: Tensor, ev_k: Tensor, *,
                      learned: bool = True, scale: int | None = None,
                      linear: tuple[Tensor, Tensor] | None = None, clipped_mean: bool = False,
-                     exposure_weight: bool = True) -> Tensor:
+                     exposure_weight: bool = True, denoise: Tensor | None = None) -> Tensor:
     """``head`` over the candidates [ref, L_1..L_k, warps a_1..a_k, b_1..b_k].
 
     Shapes: ref_lin (B, 3, H, W), ev_ref (B,), the rest (B, k, C, H, W) and ev_k (B, k).
@@ -50,7 +51,9 @@ def merge_candidates(head: MergeHead, ref_lin: Tensor, ev_ref: Tensor, missing: 
     within a few code values of a well-exposed one (:func:`~hdrnet.photometry.reference_band`).
     ``clipped_mean``: where the reference is clipped, the mean of the darker neighbours' warps
     (:func:`mean_where_clipped`). ``exposure_weight``: candidates brighter than the reference
-    weigh 2^ΔEV times more (:data:`EXPOSURE_WEIGHT`).
+    weigh 2^ΔEV times more (:data:`EXPOSURE_WEIGHT`). ``denoise``: the window's darkest EV
+    (B,), to end with the noise filter (:func:`hdrnet.models.denoise.denoise_merged`, which
+    keeps the same guarantees; its bounds made once for both); None: no filter.
     """
     ref_code = CANONICAL.forward(ref_lin)
     # candidates kept as lists of (B, 3, H, W): no (B, M, 3, H, W) stacks at full resolution
@@ -86,8 +89,12 @@ def merge_candidates(head: MergeHead, ref_lin: Tensor, ev_ref: Tensor, missing: 
         hdr = mean_where_clipped(hdr, ref_code, ev_ref, lins[1 + k:1 + 2 * k], lins[1 + 2 * k:],
                                  code_a, code_b, occ_a, occ_b, ev_k, agree=agree)
     # never below what a clipped reference proves, never far from a well-exposed one
-    return reference_band(clipped_floor(hdr, ref_lin, ev_ref), ref_lin, ev_ref,
-                          ref_code=ref_code)
+    limits = merge_limits(ref_lin, ev_ref, ref_code)
+    del ref_code, codes, lins, feats, prior
+    hdr = hdr.clamp(*limits)
+    if denoise is None:
+        return hdr
+    return denoise_merged(hdr, ref_lin, ev_ref, denoise, limits=limits)
 
 
 def mean_where_clipped(hdr: Tensor, ref_code: Tensor, ev_ref: Tensor, lin_a: list[Tensor],

@@ -32,7 +32,7 @@ import torch.nn.functional as F
 from torch import Tensor
 
 from hdrnet.models.inputs import Frames, window_frame, window_length
-from hdrnet.photometry import clipped_floor, mu_law_inverse, reference_band, tonemapped
+from hdrnet.photometry import merge_limits, mu_law_inverse, tonemapped
 
 __all__ = ["NOISE_MULTIPLE", "RADIUS", "SIGMA_SPACE", "TONE_BINS", "noise_levels", "pixel_noise",
            "denoise_hdr", "denoise_merged", "denoise_window"]
@@ -124,9 +124,11 @@ def _bilateral_padded(padded: Tensor, sigma: Tensor, radius: int, sigma_space: f
     ``sigma`` (B, 1, h, w) on the channels' summed absolute difference. -> (B, C, h, w).
 
     Worked on the rows laid end to end, so that every neighbour is one contiguous view of the
-    flat padded strip (the columns between rows are computed and dropped); the exponent is
-    clipped at -30 (a weight of 1e-13), as exp of far lower values hits denormals, about 12x
-    slower here."""
+    flat padded strip (the columns between rows are computed and dropped). A neighbour at
+    offset +o and the one at -o share their distances: the distance of each position q to
+    q + o, over a span o longer than the centres', read at the centres for +o and o earlier
+    for -o. The exponent is clipped at -30 (a weight of 1e-13), as exp of far lower values hits
+    denormals, about 12x slower here."""
     r = radius
     b, c, hp, wp = padded.shape
     h, w = hp - 2 * r, wp - 2 * r
@@ -134,18 +136,21 @@ def _bilateral_padded(padded: Tensor, sigma: Tensor, radius: int, sigma_space: f
     start, n = r * wp + r, (h - 1) * wp + w  # the first centre, and the span of all centres
     centre = flat[..., start:start + n]
     inv = -0.5 / F.pad(sigma, (0, 2 * r)).reshape(b, 1, h * wp)[..., :n].clamp_min(1e-6).square()
-    num, den = centre, torch.ones_like(inv)
-    for dy in range(-r, r + 1):
+    num, den = centre.clone(), torch.ones_like(inv)
+    for dy in range(0, r + 1):
         for dx in range(-r, r + 1):
-            if dy == 0 and dx == 0:
+            o = dy * wp + dx
+            if o <= 0:  # each pair once, by its positive offset
                 continue
-            nb = flat[..., start + dy * wp + dx:start + dy * wp + dx + n]
-            dist = functools.reduce(torch.add, (nb - centre).abs().unbind(1)).unsqueeze(1)
-            weight = torch.exp((dist.square() * inv - (dx * dx + dy * dy) / (2.0 * sigma_space ** 2)
-                                ).clamp_min(-30.0))
-            den = den + weight
-            num = num + weight * nb
-    return F.pad(num / den, (0, 2 * r)).reshape(b, c, h, wp)[..., :w]
+            q = flat[..., start - o:start + n]  # positions q; their neighbours q + o
+            sq = functools.reduce(torch.add, (flat[..., start:start + n + o] - q).abs_().unbind(1))
+            sq = sq.unsqueeze(1).square_()  # [B, 1, n + o]: squared distance of q to q + o
+            space = torch.tensor(-(dx * dx + dy * dy) / (2.0 * sigma_space ** 2), dtype=inv.dtype)
+            for near, at in ((sq[..., o:], start + o), (sq[..., :n], start - o)):
+                weight = torch.addcmul(space, near, inv).clamp_min_(-30.0).exp_()
+                den.add_(weight)
+                num.addcmul_(weight, flat[..., at:at + n])
+    return F.pad(num.div_(den), (0, 2 * r)).reshape(b, c, h, wp)[..., :w]
 
 
 def _strips(t: Tensor, radius: int, strip_rows: int) -> Iterator[tuple[int, int, Tensor]]:
@@ -185,14 +190,17 @@ def denoise_hdr(hdr: Tensor, ev_min: Tensor, multiple: float = NOISE_MULTIPLE,
     return torch.cat(parts, -2) if out is None else out
 
 
-def denoise_merged(hdr: Tensor, ref_lin: Tensor, ev_ref: Tensor, ev_min: Tensor) -> Tensor:
+def denoise_merged(hdr: Tensor, ref_lin: Tensor, ev_ref: Tensor, ev_min: Tensor,
+                   limits: tuple[Tensor, Tensor] | None = None) -> Tensor:
     """:func:`denoise_hdr` of a merged frame, then the merge's own guarantees again: never below
     what a clipped reference proves, never far from a well-exposed one
-    (:func:`~hdrnet.photometry.clipped_floor`, :func:`~hdrnet.photometry.reference_band`;
-    ``ref_lin`` (B, 3, H, W), ``ev_ref`` (B,))."""
+    (:func:`~hdrnet.photometry.merge_limits`; ``ref_lin`` (B, 3, H, W), ``ev_ref`` (B,)).
+    ``limits``: those bounds of the whole frame, if the caller has them (the merge does);
+    else they are made strip by strip."""
     def finish(part: Tensor, y0: int, y1: int) -> Tensor:
-        ref = ref_lin[..., y0:y1, :]
-        return reference_band(clipped_floor(part, ref, ev_ref), ref, ev_ref)
+        if limits is None:
+            return part.clamp(*merge_limits(ref_lin[..., y0:y1, :], ev_ref))
+        return part.clamp(limits[0][..., y0:y1, :], limits[1][..., y0:y1, :])
 
     return denoise_hdr(hdr, ev_min, finish=finish)
 

@@ -19,7 +19,6 @@ from torch import Tensor, nn
 from hdrnet.cycle import frames_per_sample, group_offsets
 from hdrnet.models import unseen
 from hdrnet.models.candidates import merge_candidates
-from hdrnet.models.denoise import denoise_window
 from hdrnet.models.flow_net import MultiExposureFlowNet
 from hdrnet.models.global_motion import fill_global_motion, window_motions, with_global_candidate
 from hdrnet.models.heads import MergeHead, RefineHead
@@ -311,8 +310,6 @@ class HDRNet(nn.Module):
                 frames, flows = frames.stacked(codes=False), flows.stacked()
             out = {**self.reconstruct(frames, flows, scales=scales, ablation=ablation,
                                       intermediates=intermediates), **levels}
-        if ablation.denoise:  # the whole merged frame (a tiled one too) by its own noise level
-            out["hdr"] = denoise_window(out["hdr"], frames)
         return out
 
     def window_flows(self, frames: Frames, scales: Scales = NATIVE, ablation: Ablation = FULL,
@@ -385,9 +382,10 @@ class HDRNet(nn.Module):
 
     def reconstruct(self, frames: Frames, flows: Flows, *, scales: Scales = NATIVE,
                     ablation: Ablation = FULL, intermediates: bool = True) -> dict[str, Tensor]:
-        """Warp, fix occlusions, refine and merge a window, given its flows. Reads the frames'
-        linear values and EVs only (``frames.ldr`` may be None); frames and flows stacked or
-        per frame (:mod:`hdrnet.models.inputs`; ``intermediates`` needs them stacked).
+        """Warp, fix occlusions, refine, merge and (``ablation.denoise``) filter a window, given
+        its flows. Reads the frames' linear values and EVs only (``frames.ldr`` may be None);
+        frames and flows stacked or per frame (:mod:`hdrnet.models.inputs`; ``intermediates``
+        needs them stacked).
 
         Returns:
             dict: ``hdr`` (B, 3, H, W); per missing exposure d = 1..K-1: ``missing`` L
@@ -481,7 +479,8 @@ class HDRNet(nn.Module):
                                     per_group(ev_k), learned=ablation.learned_merge,
                                     scale=self.merge.scale * scales.heads, clipped_mean=ablation.clipped_mean,
                                     linear=(per_group(warp_a), per_group(warp_b)),
-                                    exposure_weight=ablation.exposure_weight)
+                                    exposure_weight=ablation.exposure_weight,
+                                    denoise=ev.amin(1) if ablation.denoise else None)
         if not intermediates:
             return {"hdr": hdr}
         return {

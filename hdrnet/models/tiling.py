@@ -3,7 +3,8 @@ is bounded by the tile size rather than by the frame size.
 
 The flows are computed for the whole frame (at the flow CNN's reduced resolution, upsampled);
 then :meth:`HDRNet.reconstruct` runs on crops of every per-pixel input
-(``HDRNet.forward(..., tile=...)`` comes here). A crop is the tile
+(``HDRNet.forward(..., tile=...)`` comes here), and the noise filter of the merged HDR
+(:mod:`hdrnet.models.denoise`) runs once on the assembled frame. A crop is the tile
 widened by
 
 - a context margin for the heads' receptive field (:func:`context_margin`): the refinement and
@@ -22,11 +23,13 @@ tolerance).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import TYPE_CHECKING, Iterator
 
 from torch import Tensor
 
+from hdrnet.models.denoise import denoise_window
 from hdrnet.models.inputs import Ablation, Flows, Frames, Scales
 
 if TYPE_CHECKING:
@@ -125,6 +128,8 @@ def reconstruct_tiled(net: HDRNet, frames: Frames, flows: Flows, tile: int | Non
                                ablation=ablation, intermediates=False)["hdr"]
     if tile < 1:
         raise ValueError(f"tile must be a positive number of pixels, got {tile}")
+    # the noise filter runs once on the whole frame, by the whole frame's noise level, after the tiles
+    tile_ablation = dataclasses.replace(ablation, denoise=False)
     margin = context_margin(net, scales) if margin is None else int(margin)
     align = alignment(net, scales)
     on_cpu = frames.device.type == "cpu"
@@ -146,11 +151,11 @@ def reconstruct_tiled(net: HDRNet, frames: Frames, flows: Flows, tile: int | Non
         cy0, cx0 = cy0 - cy0 % align, cx0 - cx0 % align
         box = (cy0, cy1, cx0, cx1)
         part = net.reconstruct(frames.stacked(box, codes=False), flows.stacked(box), scales=scales,
-                               ablation=ablation, intermediates=False)["hdr"]
+                               ablation=tile_ablation, intermediates=False)["hdr"]
         if out is None:
             out = part.new_empty((*part.shape[:-2], h, w))
         out[..., y0:y1, x0:x1] = part[..., y0 - cy0:y1 - cy0, x0 - cx0:x1 - cx0]
         del part
         if on_cpu:
             release_free_memory()
-    return out
+    return denoise_window(out, frames) if ablation.denoise else out

@@ -17,7 +17,7 @@ Modules, one job each:
 - :mod:`~hdrnet.photometry.exposure`: EVs and exposure times, noise, quantisation,
   :func:`expose`, :func:`linearize`, :func:`ldr_to_hdr`.
 - :mod:`~hdrnet.photometry.merge`: :func:`match_exposure`, :func:`hat_weight`,
-  :func:`clip_consistency`, :func:`clipped_floor`, :func:`reference_band`,
+  :func:`clip_consistency`, :func:`clipped_floor`, :func:`reference_band`, :func:`merge_limits`,
   :func:`well_exposedness`, :func:`merge_exposures`.
 - :mod:`~hdrnet.photometry.tonemap`: :func:`normalize_hdr`, :func:`mu_law` and its inverse,
   :func:`tonemapped` (the two together: the metrics' domain).
@@ -43,6 +43,7 @@ from hdrnet.photometry.merge import (
     hat_weight,
     match_exposure,
     merge_exposures,
+    merge_limits,
     reference_band,
     well_exposedness,
 )
@@ -96,6 +97,7 @@ __all__ = [
     "reference_band",
     "REFERENCE_TOLERANCE",
     "merge_exposures",
+    "merge_limits",
     "saturation_point",
     "normalize_hdr",
     "mu_law",

@@ -128,6 +128,26 @@ def reference_band(hdr: Tensor, ref_lin: Tensor, ev_ref: Tensor,
     return torch.where(inside, torch.minimum(torch.maximum(hdr, low), high), hdr)
 
 
+def merge_limits(ref_lin: Tensor, ev_ref: Tensor, ref_code: Tensor | None = None,
+                 level: float = CLIPPED_LINEAR, tolerance: float = REFERENCE_TOLERANCE,
+                 codes: tuple[float, float] = REFERENCE_CODES) -> tuple[Tensor, Tensor]:
+    """The bounds (lower, upper), each (B, 3, H, W) in EV-0 units, that
+    :func:`clipped_floor` followed by :func:`reference_band` put on a merge: ``hdr.clamp(lower,
+    upper)`` equals ``reference_band(clipped_floor(hdr, ...), ...)`` bit for bit. The band's
+    codes end below a clipped value, so the two regions are apart; elsewhere the bounds are
+    -inf and +inf. Made once, the bounds serve every later clamp of the same frame (the noise
+    filter's strips, :mod:`hdrnet.models.denoise`) at one pass each instead of three powers."""
+    code = CANONICAL.forward(ref_lin) if ref_code is None else ref_code
+    if not CANONICAL.forward(torch.tensor(level)) > codes[1]:
+        raise ValueError(f"the clipped level {level} is inside the reference band {codes}")
+    to_hdr = torch.exp2(-ev_ref).view(-1, 1, 1, 1)
+    inside = (code >= codes[0]) & (code <= codes[1])
+    low = CANONICAL.inverse((code - tolerance).clamp_min(0.0)) * to_hdr
+    high = CANONICAL.inverse((code + tolerance).clamp_max(1.0)) * to_hdr
+    floor = torch.where(ref_lin >= level, ref_lin * to_hdr, -torch.inf)
+    return torch.where(inside, low, floor), torch.where(inside, high, torch.inf)
+
+
 def merge_exposures(
     ldrs: Tensor,
     evs: Tensor,
