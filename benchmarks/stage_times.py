@@ -7,7 +7,8 @@ Streams a noise clip through :class:`hdrnet.inference.Reconstructor` (as benchma
 does) with timers wrapped around the graph's stages, and prints, per reference exposure, the
 mean seconds per frame of the whole frame and of each stage. Stages nest (``pair_flows``
 contains ``_flow_pyramid``, ``select_flows``, ``refine_flows`` and ``refine_on_finer_grid``;
-``reconstruct`` contains the rest; ``window_motions`` contains ``align_homography``, which
+``reconstruct`` contains the rest, ``merge_candidates`` the noise filter
+``denoise_merged``; ``window_motions`` contains ``align_homography``, which
 ``neighbour_pair`` also calls), so the rows do not add up to the frame. The first frame
 (warm-up) is left out.
 """
@@ -64,6 +65,7 @@ def main() -> None:
         timed(global_motion, name)
     import hdrnet.models.candidates as candidates
     timed(candidates, "mean_where_clipped")
+    timed(candidates, "denoise_merged")  # the noise filter, at the end of the merge
     net = rec.net
     for name in ("pair_flows", "_flow_pyramid", "merge_candidates", "reconstruct",
                  "window_motions"):
