@@ -122,7 +122,8 @@ ABLATIONS = {"no_unseen_fill": Ablation(unseen_fill=False),
              "no_clipped_mean": Ablation(clipped_mean=False),
              "no_clip_test": Ablation(clip_test=False),
              "no_exposure_weight": Ablation(exposure_weight=False),
-             "no_denoise": Ablation(denoise=False)}
+             "no_denoise": Ablation(denoise=False),
+             "no_noise_map": Ablation(noise_map=False)}
 
 
 @torch.no_grad()
@@ -236,8 +237,8 @@ def evaluate(args: argparse.Namespace) -> list[dict]:
                                              scene=SceneConfig(photo_probability=args.photos),
                                              phase=phase, noise_scale=args.noise_scale)
                     for phase in phases]
-        methods = ["hdrnet", "no_denoise", "no_exposure_weight", "no_sharp_warp", "no_clipped_mean",
-                   "no_clip_test", "no_occlusion_fixing",
+        methods = ["hdrnet", "no_denoise", "no_noise_map", "no_exposure_weight", "no_sharp_warp",
+                   "no_clipped_mean", "no_clip_test", "no_occlusion_fixing",
                    "no_refinement", "no_learned_merge", "no_alignment", "dis",
                    "true_flow", "oracle", "oracle_prior"]
         if net.unseen_fill:
@@ -334,6 +335,7 @@ LABELS = {
     "no_clip_test": "hdrnet, the fits where a bright reference clips without the clip test",
     "no_exposure_weight": "hdrnet, the merge's prior without its weight on brighter exposures",
     "no_denoise": "hdrnet without the noise filter of the merged HDR",
+    "no_noise_map": "hdrnet, the noise filter by one level per tone (no per-pixel map)",
     "no_refinement": "hdrnet without refinement (its prior: visibility-weighted warps)",
     "no_alignment": "same merge, no alignment (zero flow)",
     "dis": "OpenCV DIS flow (exposure-matched) + same merge",

@@ -140,3 +140,57 @@ def test_the_reconstructor_runs_the_filter_unless_told_not_to():
     assert with_filter.shape == without.shape and not torch.allclose(with_filter, without)
     with pytest.raises(ValueError, match="denoise"):
         Reconstructor(net, denoise="no")
+
+
+def test_the_blend_reports_its_relative_noise():
+    from hdrnet.models.heads import _blend
+
+    g = torch.Generator().manual_seed(8)
+    logits = torch.randn(1, 3, 5, 6, generator=g)
+    cands = [torch.rand(1, 3, 5, 6, generator=g) for _ in range(3)]
+    noise = torch.tensor([[1.0, 0.5, 0.25]])
+    out, rel = _blend(logits, cands, noise=noise)
+    w = torch.softmax(logits, 1)
+    torch.testing.assert_close(out, _blend(logits, cands))
+    want = ((w * noise.view(1, 3, 1, 1)) ** 2).sum(1, keepdim=True).sqrt()
+    torch.testing.assert_close(rel, want)
+    # one candidate with (nearly) all the weight: its own noise
+    sure = torch.tensor([-30.0, 30.0, -30.0]).view(1, 3, 1, 1).expand(1, 3, 5, 6)
+    torch.testing.assert_close(_blend(sure, cands, noise=noise)[1], torch.full((1, 1, 5, 6), 0.5))
+
+
+def test_the_noise_map_filters_each_pixel_by_its_own_noise():
+    """A flat frame whose left half holds 4x the noise of its right half (a merge that took the
+    reference alone there, the averaged brighter warps elsewhere). One level per tone reads
+    between the two and under-filters the left; the map (1 left, 1/4 right) filters each half
+    by its own noise: the left's residual noise falls, and the right is still smoothed to well
+    below its own noise (no longer by the left's level, which would also flatten its texture)."""
+    g = torch.Generator().manual_seed(9)
+    h, w = 64, 128
+    t_clean = torch.full((1, 3, h, w), 0.5)
+    rel = torch.ones(1, 1, h, w)
+    rel[..., w // 2:] = 0.25
+    t_noisy = t_clean + 0.03 * rel * torch.randn(1, 3, h, w, generator=g)
+    ev_min = torch.tensor([0.0])  # saturation point 1: hdr is normalised already
+    hdr = mu_law_inverse(t_noisy)
+    with torch.no_grad():
+        plain = mu_law(denoise_hdr(hdr, ev_min)) - t_clean
+        mapped = mu_law(denoise_hdr(hdr, ev_min, rel=rel)) - t_clean
+    left, right = (slice(None), slice(None), slice(4, -4), slice(4, w // 2 - 4)), \
+        (slice(None), slice(None), slice(4, -4), slice(w // 2 + 4, -4))
+    assert float(mapped[left].std()) < 0.8 * float(plain[left].std())
+    assert float(mapped[right].std()) < 0.5 * float((t_noisy - t_clean)[right].std())
+    assert float(mapped[right].std()) > float(plain[right].std())  # less than the left's level
+    # a map of ones is no map
+    torch.testing.assert_close(denoise_hdr(hdr, ev_min, rel=torch.ones_like(rel)), denoise_hdr(hdr, ev_min))
+
+
+def test_the_graph_runs_the_noise_map_unless_told_not_to():
+    net = tiny_net(2)
+    g = torch.Generator().manual_seed(5)
+    lin = (torch.rand(1, 3, 3, 48, 48, generator=g) * 0.5).clamp(0, 1)
+    frames = Frames(CANONICAL.forward(lin), lin, torch.tensor([[-2.0, 1.0, -2.0]]))
+    with torch.no_grad():
+        mapped = net(frames)["hdr"]
+        plain = net(frames, ablation=Ablation(noise_map=False))["hdr"]
+    assert not torch.allclose(mapped, plain)

@@ -33,13 +33,22 @@ CLIPPED_MEAN_CODES = (0.95, 0.99)
 #: (:mod:`hdrnet.models.denoise`) a tie for 2 exposures; for 3, slow, +0.31 dB PSNR-T and
 #: -0.35 dB PSNR-L (docs/quality_history.md)
 EXPOSURE_WEIGHT = 1.0
+#: the noise filter's level follows the merge at each pixel (``noise_map``): candidate i's noise
+#: at a radiance, relative to the reference's, is taken as 2^(-this x (EV_i - EV_ref)) (read
+#: noise alike in every exposure's codes: 1; shot noise alone: 1/2), and the merge's as
+#: sqrt(sum_i (w_i n_i)^2) over its blend weights w_i. 12 layered windows at 256², 2 exposures,
+#: PSNR-T / PSNR-L slow, fast: no map 34.28 / 39.19, 33.80 / 35.49; 0.5: 34.79 / 39.24, 34.18 /
+#: 35.46; 1: 35.33 / 39.18, 34.35 / 35.44 (docs/quality_history.md)
+NOISE_EV_SLOPE = 1.0
 
 
 def merge_candidates(head: MergeHead, ref_lin: Tensor, ev_ref: Tensor, missing: Tensor,
                      code_a: Tensor, code_b: Tensor, occ_a: Tensor, occ_b: Tensor, ev_k: Tensor, *,
                      learned: bool = True, scale: int | None = None,
                      linear: tuple[Tensor, Tensor] | None = None, clipped_mean: bool = False,
-                     exposure_weight: bool = True, denoise: Tensor | None = None) -> Tensor:
+                     exposure_weight: bool = True, denoise: Tensor | None = None,
+                     noise_map: bool = True, return_noise: bool = False
+                     ) -> Tensor | tuple[Tensor, Tensor | None]:
     """``head`` over the candidates [ref, L_1..L_k, warps a_1..a_k, b_1..b_k].
 
     Shapes: ref_lin (B, 3, H, W), ev_ref (B,), the rest (B, k, C, H, W) and ev_k (B, k).
@@ -53,7 +62,12 @@ def merge_candidates(head: MergeHead, ref_lin: Tensor, ev_ref: Tensor, missing: 
     (:func:`mean_where_clipped`). ``exposure_weight``: candidates brighter than the reference
     weigh 2^ΔEV times more (:data:`EXPOSURE_WEIGHT`). ``denoise``: the window's darkest EV
     (B,), to end with the noise filter (:func:`hdrnet.models.denoise.denoise_merged`, which
-    keeps the same guarantees; its bounds made once for both); None: no filter.
+    keeps the same guarantees; its bounds made once for both); None: no filter. ``noise_map``:
+    the filter's noise level at each pixel scaled by the merge's relative noise there
+    (:data:`NOISE_EV_SLOPE`), so that pixels the merge took from the reference alone (where the
+    brighter warps are occluded or clipped) are filtered by their own, higher, noise.
+    ``return_noise``: also return that map (B, 1, H, W; None without ``noise_map``), for a
+    caller that filters later (the tiles of a large frame, :mod:`hdrnet.models.tiling`).
     """
     ref_code = CANONICAL.forward(ref_lin)
     # candidates kept as lists of (B, 3, H, W): no (B, M, 3, H, W) stacks at full resolution
@@ -83,7 +97,11 @@ def merge_candidates(head: MergeHead, ref_lin: Tensor, ev_ref: Tensor, missing: 
         torch.cat([occ_a, occ_b], 1).flatten(1, 2),
         gaps.view(*gaps.shape, 1, 1).expand(-1, -1, *ref_code.shape[-2:]),
     ]
-    hdr = head(lins, prior, feats, learned=learned, scale=scale, gains=torch.exp2(-evs))
+    # each candidate's noise relative to the reference's, for the filter's noise map
+    noise = (torch.exp2(-NOISE_EV_SLOPE * (evs - ev_ref.unsqueeze(1)))
+             if (denoise is not None or return_noise) and noise_map else None)
+    hdr = head(lins, prior, feats, learned=learned, scale=scale, gains=torch.exp2(-evs), noise=noise)
+    hdr, rel = hdr if noise is not None else (hdr, None)
     if clipped_mean:
         k = ev_k.shape[1]
         hdr = mean_where_clipped(hdr, ref_code, ev_ref, lins[1 + k:1 + 2 * k], lins[1 + 2 * k:],
@@ -92,9 +110,9 @@ def merge_candidates(head: MergeHead, ref_lin: Tensor, ev_ref: Tensor, missing: 
     limits = merge_limits(ref_lin, ev_ref, ref_code)
     del ref_code, codes, lins, feats, prior
     hdr = hdr.clamp(*limits)
-    if denoise is None:
-        return hdr
-    return denoise_merged(hdr, ref_lin, ev_ref, denoise, limits=limits)
+    if denoise is not None:
+        hdr = denoise_merged(hdr, ref_lin, ev_ref, denoise, limits=limits, rel=rel)
+    return (hdr, rel) if return_noise else hdr
 
 
 def mean_where_clipped(hdr: Tensor, ref_code: Tensor, ev_ref: Tensor, lin_a: list[Tensor],

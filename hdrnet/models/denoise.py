@@ -15,7 +15,12 @@ is :data:`NOISE_MULTIPLE` times the frame's own noise level at that pixel's tone
   smoothed by as much as its noise, more in the shadows than in the highlights where that is
   what the frame shows;
 - edges well above the noise keep their weight apart, as in any bilateral filter, and pixels
-  at or beyond the saturation point 2^-EV_min are left as they are.
+  at or beyond the saturation point 2^-EV_min are left as they are;
+- given a relative noise map (``rel``: the merge's, from its weights,
+  :data:`hdrnet.models.candidates.NOISE_EV_SLOPE`), the level function is read per unit of
+  it and each pixel's level is scaled by it: a frame whose merge averaged the brighter warps
+  in most places and took the noisier reference alone in others (where the warps are
+  occluded) is filtered by each pixel's own noise, not by one level per tone for both.
 
 No weights; ``Ablation(denoise=False)`` is the graph without it (quality.py's ``no_denoise``
 row; docs/quality_history.md, "A noise-adaptive filter of the merged HDR").
@@ -64,7 +69,7 @@ _IMMERKAER = ((1.0, -2.0, 1.0), (-2.0, 4.0, -2.0), (1.0, -2.0, 1.0))
 _HALF_NORMAL_MEDIAN = math.sqrt(2.0) * 0.4769362762044699  # sqrt(2) erfinv(1/2)
 
 
-def noise_levels(t: Tensor, bins: int = TONE_BINS) -> Tensor:
+def noise_levels(t: Tensor, bins: int = TONE_BINS, rel: Tensor | None = None) -> Tensor:
     """The noise level function of tone-mapped frames ``t`` (B, C, H, W) in [0, 1]: (B, bins),
     each bin's noise standard deviation, read as the median over the bin's pixels (by their
     channel mean) of the channel mean of |Immerkær response| (on a grid of stride
@@ -72,7 +77,8 @@ def noise_levels(t: Tensor, bins: int = TONE_BINS) -> Tensor:
     is one channel's; for three independent channels the mean reads about 14 % high, which
     :data:`NOISE_MULTIPLE` absorbs.) Bins with fewer than
     :data:`MIN_BIN_PIXELS` pixels take the nearest filled bin's level; a frame too small for
-    the operator, or with no filled bin, gets 0 (no filtering)."""
+    the operator, or with no filled bin, gets 0 (no filtering). ``rel`` (B, 1, H, W), a
+    relative noise map: the responses are divided by it first (levels per unit of it)."""
     b, c, h, w = t.shape
     levels = torch.zeros(b, bins, dtype=t.dtype, device=t.device)
     if h < 3 or w < 3:
@@ -87,6 +93,9 @@ def noise_levels(t: Tensor, bins: int = TONE_BINS) -> Tensor:
     # the 3x3 operator as a sum of strided views (a depthwise convolution is 5x slower here)
     response = sum(wt * tap(dy, dx) for dy, row in enumerate(_IMMERKAER) for dx, wt in enumerate(row))
     response = response.abs().mean(1)  # [B, hs, ws]
+    if rel is not None:  # per unit of the pixels' relative noise
+        at = rel.detach()[:, 0, 1:1 + (hs - 1) * s + 1:s, 1:1 + (ws - 1) * s + 1:s]
+        response = response / at.clamp_min(1e-6)
     tone = tap(1, 1).mean(1)
     index = (tone * bins).long().clamp(0, bins - 1)
     scale = 1.0 / (6.0 * _HALF_NORMAL_MEDIAN)
@@ -165,20 +174,25 @@ def _strips(t: Tensor, radius: int, strip_rows: int) -> Iterator[tuple[int, int,
 
 
 def denoise_hdr(hdr: Tensor, ev_min: Tensor, multiple: float = NOISE_MULTIPLE,
-                finish: Callable[[Tensor, int, int], Tensor] | None = None) -> Tensor:
+                finish: Callable[[Tensor, int, int], Tensor] | None = None,
+                rel: Tensor | None = None) -> Tensor:
     """``hdr`` (B, 3, H, W, EV-0 units) filtered in the μ-law domain of its saturation point
     2^-ev_min (``ev_min`` (B,)) by the bilateral filter with range scale ``multiple`` times the
     frame's noise level at each pixel's tone; pixels at or beyond the saturation point keep
     their value. Strip by strip after the noise level function (a 4K frame: two frame-sized
     tensors besides ``hdr``, the tone-mapped frame and the result); ``finish(part, y0, y1)``,
-    if given, is applied to each strip's rows y0..y1 of the result."""
+    if given, is applied to each strip's rows y0..y1 of the result. ``rel`` (B, 1, H, W): a
+    relative noise map, which scales each pixel's level (:func:`noise_levels`)."""
     to_unit = torch.exp2(ev_min).view(-1, 1, 1, 1)
     t = tonemapped(hdr, ev_min)
-    levels = noise_levels(t)
+    rel = None if rel is None else rel.detach()  # as the levels: the filter's strength, not a path
+    levels = noise_levels(t, rel=rel)
     # inference writes each strip into the result; autograd gets the strips concatenated
     out, parts = (None, []) if torch.is_grad_enabled() else (torch.empty_like(hdr), None)
     for y0, y1, strip in _strips(t, RADIUS, STRIP_ROWS):
         sigma = multiple * pixel_noise(t[..., y0:y1, :], levels)
+        if rel is not None:
+            sigma = sigma * rel[..., y0:y1, :]
         filtered = mu_law_inverse(_bilateral_padded(strip, sigma, RADIUS, SIGMA_SPACE)) / to_unit
         own = hdr[..., y0:y1, :]
         part = torch.where(own * to_unit >= 1.0, own, filtered)
@@ -191,23 +205,24 @@ def denoise_hdr(hdr: Tensor, ev_min: Tensor, multiple: float = NOISE_MULTIPLE,
 
 
 def denoise_merged(hdr: Tensor, ref_lin: Tensor, ev_ref: Tensor, ev_min: Tensor,
-                   limits: tuple[Tensor, Tensor] | None = None) -> Tensor:
+                   limits: tuple[Tensor, Tensor] | None = None, rel: Tensor | None = None) -> Tensor:
     """:func:`denoise_hdr` of a merged frame, then the merge's own guarantees again: never below
     what a clipped reference proves, never far from a well-exposed one
     (:func:`~hdrnet.photometry.merge_limits`; ``ref_lin`` (B, 3, H, W), ``ev_ref`` (B,)).
     ``limits``: those bounds of the whole frame, if the caller has them (the merge does);
-    else they are made strip by strip."""
+    else they are made strip by strip. ``rel``: the merge's relative noise map, if any."""
     def finish(part: Tensor, y0: int, y1: int) -> Tensor:
         if limits is None:
             return part.clamp(*merge_limits(ref_lin[..., y0:y1, :], ev_ref))
         return part.clamp(limits[0][..., y0:y1, :], limits[1][..., y0:y1, :])
 
-    return denoise_hdr(hdr, ev_min, finish=finish)
+    return denoise_hdr(hdr, ev_min, finish=finish, rel=rel)
 
 
-def denoise_window(hdr: Tensor, frames: Frames) -> Tensor:
+def denoise_window(hdr: Tensor, frames: Frames, rel: Tensor | None = None) -> Tensor:
     """:func:`denoise_merged` of the HDR (B, 3, H, W) merged from the window ``frames``
-    (:class:`~hdrnet.models.inputs.Frames`, stacked or per frame; their linear values and EVs)."""
+    (:class:`~hdrnet.models.inputs.Frames`, stacked or per frame; their linear values and EVs),
+    with the merge's relative noise map ``rel`` (B, 1, H, W) if given."""
     c = window_length(frames.lin) // 2
     ev = frames.ev
-    return denoise_merged(hdr, window_frame(frames.lin, c), ev[:, c], ev.amin(1))
+    return denoise_merged(hdr, window_frame(frames.lin, c), ev[:, c], ev.amin(1), rel=rel)

@@ -63,9 +63,12 @@ class HeadUNet(nn.Module):
         return crop_to(self.out(d0), size).contiguous()
 
 
-def _blend(logits: Tensor, candidates: Sequence[Tensor], gains: Tensor | None = None) -> Tensor:
+def _blend(logits: Tensor, candidates: Sequence[Tensor], gains: Tensor | None = None,
+           noise: Tensor | None = None) -> Tensor | tuple[Tensor, Tensor]:
     """Softmax-weighted sum of M candidates, each (B, C, H, W), with logits (B, M, H, W);
-    ``gains`` (B, M) scale each candidate (folded into its weight). -> (B, C, H, W).
+    ``gains`` (B, M) scale each candidate (folded into its weight). -> (B, C, H, W); with
+    ``noise`` (B, M), each candidate's relative noise, also the blend's, (B, 1, H, W):
+    sqrt(sum_i (w_i noise_i)^2) over the softmax weights w_i (the candidates as independent).
 
     Accumulated candidate by candidate: no (B, M, C, H, W) stack is built or multiplied, which
     halves the full-resolution memory traffic of the blend."""
@@ -74,12 +77,16 @@ def _blend(logits: Tensor, candidates: Sequence[Tensor], gains: Tensor | None = 
     if len(candidates) != logits.shape[1]:
         raise ValueError(f"{len(candidates)} candidates for {logits.shape[1]} weight maps")
     w = torch.softmax(logits, dim=1)
+    rel = None
+    if noise is not None:  # sqrt(sum_i (w_i n_i)^2): the blend's noise, candidates independent
+        rel = sum((w[:, i:i + 1] * noise[:, i].view(-1, 1, 1, 1)).square()
+                  for i in range(w.shape[1])).sqrt()
     if gains is not None:
         w = w * gains.view(*gains.shape, 1, 1)
     out = w[:, :1] * candidates[0]
     for i in range(1, len(candidates)):
         out = out.addcmul_(w[:, i : i + 1], candidates[i])  # autograd keeps w and c, not out
-    return out
+    return out if rel is None else (out, rel)
 
 
 def _downsampled(parts: Sequence[Tensor], scale: int) -> tuple[Tensor, tuple[int, int]]:
@@ -165,7 +172,8 @@ class MergeHead(nn.Module):
 
     def forward(self, hdrs: Sequence[Tensor], prior: Tensor, features: Sequence[Tensor],
                 learned: bool = True, scale: int | None = None,
-                gains: Tensor | None = None) -> Tensor:
+                gains: Tensor | None = None, noise: Tensor | None = None
+                ) -> Tensor | tuple[Tensor, Tensor]:
         """
         Args:
             hdrs: M candidates, each (B, 3, H, W) linear values (HDR once times ``gains``).
@@ -175,15 +183,20 @@ class MergeHead(nn.Module):
             scale: the head's resolution divisor for this call (default its own).
             gains: (B, M) factors that bring each candidate to EV-0 units (e.g. 2^-EV of a
                 linear exposure); None: the candidates are HDR already.
+            noise: (B, M) each candidate's noise relative to the others'; given, the
+                merge's own relative noise (B, 1, H, W) is returned too, from the blend
+                weights (:func:`_blend`; the gain residual moves signal and noise alike).
 
         Returns:
-            (B, 3, H, W) HDR, >= 0.
+            (B, 3, H, W) HDR, >= 0 (and with ``noise``, the relative noise map).
         """
         logits = torch.log(prior + PRIOR_EPS)
         if not learned:
-            return _blend(logits, hdrs, gains)
+            return _blend(logits, hdrs, gains, noise)
         if isinstance(features, Tensor):  # one (B, F, H, W) tensor
             features = [features]
         out = _run_unet(self.net, features, self.scale if scale is None else int(scale))
-        merged = _blend(logits + out[:, : self.num_candidates], hdrs, gains)
-        return merged * torch.exp(MERGE_RESIDUAL * torch.tanh(out[:, self.num_candidates:]))
+        merged = _blend(logits + out[:, : self.num_candidates], hdrs, gains, noise)
+        merged, rel = merged if noise is not None else (merged, None)
+        merged = merged * torch.exp(MERGE_RESIDUAL * torch.tanh(out[:, self.num_candidates:]))
+        return merged if rel is None else (merged, rel)

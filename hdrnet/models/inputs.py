@@ -219,6 +219,8 @@ class Ablation:
         exposure_weight: the merge's prior weighs candidates brighter than the reference up by
             their exposure (:data:`hdrnet.models.candidates.EXPOSURE_WEIGHT`).
         denoise: the merged HDR is filtered by its own noise level (:mod:`hdrnet.models.denoise`).
+        noise_map: that noise level, per pixel, follows the merge's weights
+            (:data:`hdrnet.models.candidates.NOISE_EV_SLOPE`).
     """
 
     unseen_fill: bool = True
@@ -239,3 +241,4 @@ class Ablation:
     clip_test: bool = True
     exposure_weight: bool = True
     denoise: bool = True
+    noise_map: bool = True

@@ -42,8 +42,7 @@ from hdrnet.models.unseen import NEIGHBOUR_SEARCH_ROUNDS, downsampled, fill_unse
 from hdrnet.models.warp import resize_flow
 from hdrnet.photometry import CANONICAL, match_gains
 
-__all__ = ["HDRNet", "CANONICAL", "MIN_SIZE", "group_offsets", "Frames", "Flows", "Scales",
-           "Ablation"]
+__all__ = ["HDRNet", "CANONICAL", "MIN_SIZE", "group_offsets", "Frames", "Flows", "Scales", "Ablation"]
 
 #: run as trained, every part on
 NATIVE = Scales()
@@ -381,7 +380,8 @@ class HDRNet(nn.Module):
         return [c + oa for oa, _ in offsets], [c + ob for _, ob in offsets]
 
     def reconstruct(self, frames: Frames, flows: Flows, *, scales: Scales = NATIVE,
-                    ablation: Ablation = FULL, intermediates: bool = True) -> dict[str, Tensor]:
+                    ablation: Ablation = FULL, intermediates: bool = True,
+                    noise_map: bool = False) -> dict[str, Tensor]:
         """Warp, fix occlusions, refine, merge and (``ablation.denoise``) filter a window, given
         its flows. Reads the frames' linear values and EVs only (``frames.ldr`` may be None);
         frames and flows stacked or per frame (:mod:`hdrnet.models.inputs`; ``intermediates``
@@ -393,7 +393,8 @@ class HDRNet(nn.Module):
             (B, K-1, 3, H, W) the reference re-exposed to it, ``warped`` (B, K-1, 2, 3, H, W)
             the occlusion-fixed warped neighbours and ``occlusion`` (B, K-1, 2, 1, H, W) their
             masks (canonical codes); the flows ``flow_ref_to``, ``flow_to_ref`` (B, N, 2, H, W)
-            after the unseen fill. ``intermediates=False``: ``hdr`` alone.
+            after the unseen fill. ``intermediates=False``: ``hdr`` alone, and with ``noise_map``
+            the merge's relative noise map ``noise_map`` (tiles: the frame is filtered later).
         """
         lin, ev = frames.lin, frames.ev
         flow_ref_to, flow_to_ref = flows.ref_to, flows.to_ref
@@ -415,8 +416,7 @@ class HDRNet(nn.Module):
         fa_back, fb_back = grp(flow_to_ref, ia), grp(flow_to_ref, ib)
         ev_ref = ev[:, c]
         ev_k = ev[:, ia].transpose(0, 1).reshape(k * b)  # [kB]
-        # only darker neighbours see what the clipped reference cannot; brighter ones clip in
-        # the same places, so their flow is no better there (and nothing is filled)
+        # only darker neighbours see what the clipped reference cannot (brighter ones clip there too)
         darker = ev_k < ev_ref.repeat(k)  # [kB]
         grid, any_darker = self.flow_scale * scales.flow, bool(darker.any())
         fill_unseen_here = flows.between is not None and self.fills_unseen(ablation, grid) and any_darker
@@ -480,9 +480,10 @@ class HDRNet(nn.Module):
                                     scale=self.merge.scale * scales.heads, clipped_mean=ablation.clipped_mean,
                                     linear=(per_group(warp_a), per_group(warp_b)),
                                     exposure_weight=ablation.exposure_weight,
-                                    denoise=ev.amin(1) if ablation.denoise else None)
+                                    denoise=ev.amin(1) if ablation.denoise else None,
+                                    noise_map=ablation.noise_map, return_noise=noise_map)
         if not intermediates:
-            return {"hdr": hdr}
+            return {"hdr": hdr[0], "noise_map": hdr[1]} if noise_map else {"hdr": hdr}
         return {
             "hdr": hdr,
             "missing": per_group(missing),

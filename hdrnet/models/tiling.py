@@ -128,14 +128,16 @@ def reconstruct_tiled(net: HDRNet, frames: Frames, flows: Flows, tile: int | Non
                                ablation=ablation, intermediates=False)["hdr"]
     if tile < 1:
         raise ValueError(f"tile must be a positive number of pixels, got {tile}")
-    # the noise filter runs once on the whole frame, by the whole frame's noise level, after the tiles
+    # the noise filter runs once on the whole frame, by the whole frame's noise level, after the
+    # tiles (which give their merge's relative noise map for it)
     tile_ablation = dataclasses.replace(ablation, denoise=False)
+    with_map = ablation.denoise and ablation.noise_map
     margin = context_margin(net, scales) if margin is None else int(margin)
     align = alignment(net, scales)
     on_cpu = frames.device.type == "cpu"
     if on_cpu:
         release_free_memory()  # the flows' temporaries, before the tiles reuse the heap
-    out = None
+    out = rel = None
     for y0, y1, x0, x1 in tile_boxes(h, w, tile):
         cy0, cy1 = max(y0 - margin, 0), min(y1 + margin, h)
         cx0, cx1 = max(x0 - margin, 0), min(x1 + margin, w)
@@ -151,11 +153,14 @@ def reconstruct_tiled(net: HDRNet, frames: Frames, flows: Flows, tile: int | Non
         cy0, cx0 = cy0 - cy0 % align, cx0 - cx0 % align
         box = (cy0, cy1, cx0, cx1)
         part = net.reconstruct(frames.stacked(box, codes=False), flows.stacked(box), scales=scales,
-                               ablation=tile_ablation, intermediates=False)["hdr"]
+                               ablation=tile_ablation, intermediates=False, noise_map=with_map)
         if out is None:
-            out = part.new_empty((*part.shape[:-2], h, w))
-        out[..., y0:y1, x0:x1] = part[..., y0 - cy0:y1 - cy0, x0 - cx0:x1 - cx0]
+            out = part["hdr"].new_empty((*part["hdr"].shape[:-2], h, w))
+            rel = part["noise_map"].new_empty((*out.shape[:-3], 1, h, w)) if with_map else None
+        out[..., y0:y1, x0:x1] = part["hdr"][..., y0 - cy0:y1 - cy0, x0 - cx0:x1 - cx0]
+        if with_map:
+            rel[..., y0:y1, x0:x1] = part["noise_map"][..., y0 - cy0:y1 - cy0, x0 - cx0:x1 - cx0]
         del part
         if on_cpu:
             release_free_memory()
-    return denoise_window(out, frames) if ablation.denoise else out
+    return denoise_window(out, frames, rel=rel) if ablation.denoise else out
