@@ -92,9 +92,10 @@ def dis_flows(sample: dict) -> tuple[torch.Tensor, torch.Tensor]:
 def oracle_hdr(net: HDRNet, sample: dict, scales: Scales = Scales(), learned: bool = True
                ) -> torch.Tensor:
     """The same merge with the true missing exposure(s), perfectly aligned, nothing occluded,
-    its head at the resolution ``scales`` gives it, then the graph's noise filter
-    (``learned=False``: the merge's hat prior alone, a classical hat-weighted merge of the true
-    exposures, not filtered)."""
+    its head at the resolution ``scales`` gives it, then the graph's noise filter by one level
+    per tone (no noise map: its candidates are one true exposure three times over, not three
+    independent samples; ``learned=False``: the merge's hat prior alone, a classical
+    hat-weighted merge of the true exposures, not filtered)."""
     lin, ev = sample["lin"][None], sample["ev"][None]
     c = lin.shape[1] // 2
     hdr = merge_true_exposures(net.merge, lin[:, c], ev[:, c], sample["oracle_lin"][None],
