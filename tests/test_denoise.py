@@ -142,21 +142,41 @@ def test_the_reconstructor_runs_the_filter_unless_told_not_to():
         Reconstructor(net, denoise="no")
 
 
-def test_the_blend_reports_its_relative_noise():
+def test_the_blend_returns_its_weights_and_the_merge_noise_follows_them():
+    from hdrnet.models.candidates import merge_noise
     from hdrnet.models.heads import _blend
 
     g = torch.Generator().manual_seed(8)
-    logits = torch.randn(1, 3, 5, 6, generator=g)
-    cands = [torch.rand(1, 3, 5, 6, generator=g) for _ in range(3)]
-    noise = torch.tensor([[1.0, 0.5, 0.25]])
-    out, rel = _blend(logits, cands, noise=noise)
-    w = torch.softmax(logits, 1)
+    logits = torch.randn(1, 4, 5, 6, generator=g)
+    cands = [torch.rand(1, 3, 5, 6, generator=g) for _ in range(4)]
+    out, w = _blend(logits, cands, weights=True)
     torch.testing.assert_close(out, _blend(logits, cands))
-    want = ((w * noise.view(1, 3, 1, 1)) ** 2).sum(1, keepdim=True).sqrt()
-    torch.testing.assert_close(rel, want)
-    # one candidate with (nearly) all the weight: its own noise
-    sure = torch.tensor([-30.0, 30.0, -30.0]).view(1, 3, 1, 1).expand(1, 3, 5, 6)
-    torch.testing.assert_close(_blend(sure, cands, noise=noise)[1], torch.full((1, 1, 5, 6), 0.5))
+    torch.testing.assert_close(w, torch.softmax(logits, 1))
+    # [ref, L, a, b]: a dark reference (EV -2) and three candidates 3 stops brighter (noise 1/8)
+    shares = torch.tensor([0.1, 0.5, 0.2, 0.2]).view(1, 4, 1, 1)
+    evs, ev_ref = torch.tensor([[-2.0, 1.0, 1.0, 1.0]]), torch.tensor([-2.0])
+    n = 2.0 ** -3
+    own = merge_noise(shares, evs, ev_ref)  # L as a capture of its own
+    torch.testing.assert_close(own.flatten(), torch.tensor([(0.01 + (0.25 + 0.04 + 0.04) * n * n) ** 0.5]))
+    # L made of the two warps alone: their weights add up, the reference's stays
+    warps = merge_noise(shares, evs, ev_ref, torch.tensor([0.5, 0.5, 0.0]).view(1, 1, 3, 1, 1))
+    torch.testing.assert_close(warps.flatten(), torch.tensor([(0.01 + 2 * 0.45 ** 2 * n * n) ** 0.5]))
+    # both warps occluded, L the re-exposed reference: its weight is the reference's
+    ref_only = merge_noise(shares, evs, ev_ref, torch.tensor([0.0, 0.0, 1.0]).view(1, 1, 3, 1, 1))
+    torch.testing.assert_close(ref_only.flatten(), torch.tensor([(0.36 + 0.08 * n * n) ** 0.5]))
+    assert float(ref_only) > 4 * float(warps)
+
+
+def test_the_noise_level_function_reads_per_unit_of_the_map_on_a_strided_grid():
+    """Noise proportional to a two-level map (1 | 1/4) on a frame large enough for a stride of 2:
+    read per unit of the map, the levels are those of the same noise at the map's 1 everywhere."""
+    clean, uniform = _noisy(0.02, (600, 600), seed=3)
+    rel = torch.ones(1, 1, 600, 600)
+    rel[..., 300:, :] = 0.25  # the bottom half: every tone bin holds both
+    mixed = clean + (uniform - clean) * rel
+    with_map = noise_levels(mixed, rel=rel)[0, 2:6]
+    torch.testing.assert_close(with_map, noise_levels(uniform)[0, 2:6], rtol=0.1, atol=0)
+    assert bool((noise_levels(mixed)[0, 2:6] < 0.8 * with_map).all())  # without it: in between
 
 
 def test_the_noise_map_filters_each_pixel_by_its_own_noise():

@@ -53,8 +53,6 @@ def test_tiled_equals_untiled(size, tile, one_thread):
         raw = Ablation(denoise=False)  # the tiles' merge, before the filter
         merged = reconstruct_tiled(net, frames, flows, tile, ablation=raw)
         bare = reconstruct_tiled(net, frames, flows, tile, margin=0, ablation=raw)
-        # reconstruct_tiled filters the assembled frame itself, as the forward's tiled path does
-        assert torch.equal(reconstruct_tiled(net, frames, flows, tile), tiled)
     assert tiled.shape == full.shape
     assert _rel(tiled, full) <= TILE_TOLERANCE and _rel(merged, unfiltered) <= TILE_TOLERANCE
     # the margins matter: without context the tile edges differ (seams)

@@ -12,8 +12,8 @@ from hdrnet.models.heads import MergeHead
 from hdrnet.models.occlusion import warp_agreement
 from hdrnet.photometry import CANONICAL, clip_consistency, hat_weight, merge_limits
 
-__all__ = ["merge_candidates", "merge_true_exposures", "mean_where_clipped", "DARK_TIE_BREAK",
-           "DARK_TIE_SHARPNESS", "CLIPPED_MEAN_CODES", "EXPOSURE_WEIGHT"]
+__all__ = ["merge_candidates", "merge_true_exposures", "mean_where_clipped", "merge_noise",
+           "DARK_TIE_BREAK", "DARK_TIE_SHARPNESS", "CLIPPED_MEAN_CODES", "EXPOSURE_WEIGHT"]
 
 #: merge prior: a tiny weight for the darker candidates, so that where every candidate is
 #: saturated the darkest one (which clips highest) wins; it falls by 2^-4 per stop brighter
@@ -33,13 +33,36 @@ CLIPPED_MEAN_CODES = (0.95, 0.99)
 #: (:mod:`hdrnet.models.denoise`) a tie for 2 exposures; for 3, slow, +0.31 dB PSNR-T and
 #: -0.35 dB PSNR-L (docs/quality_history.md)
 EXPOSURE_WEIGHT = 1.0
-#: the noise filter's level follows the merge at each pixel (``noise_map``): candidate i's noise
-#: at a radiance, relative to the reference's, is taken as 2^(-this x (EV_i - EV_ref)) (read
-#: noise alike in every exposure's codes: 1; shot noise alone: 1/2), and the merge's as
-#: sqrt(sum_i (w_i n_i)^2) over its blend weights w_i. 12 layered windows at 256², 2 exposures,
-#: PSNR-T / PSNR-L slow, fast: no map 34.28 / 39.19, 33.80 / 35.49; 0.5: 34.79 / 39.24, 34.18 /
+#: the noise filter's level follows the merge at each pixel (``noise_map``, :func:`merge_noise`):
+#: a capture's noise at a radiance, relative to the reference's, is taken as 2^(-this x (EV -
+#: EV_ref)) (read noise alike in every exposure's codes: 1; shot noise alone: 1/2). 12 layered
+#: windows at 256², 2 exposures, PSNR-T / PSNR-L slow, fast, the refined exposures counted as
+#: captures of their own: no map 34.28 / 39.19, 33.80 / 35.49; 0.5: 34.79 / 39.24, 34.18 /
 #: 35.46; 1: 35.33 / 39.18, 34.35 / 35.44 (docs/quality_history.md)
 NOISE_EV_SLOPE = 1.0
+
+
+def merge_noise(shares: Tensor, evs: Tensor, ev_ref: Tensor, refine: Tensor | None = None) -> Tensor:
+    """The merge's noise relative to the reference's, per pixel (B, 1, H, W): the root of the
+    sum of squares of each capture's total weight times its noise (:data:`NOISE_EV_SLOPE`).
+
+    ``shares`` (B, M, H, W): the merge head's blend weights over [ref, L_1..L_k, a_1..a_k,
+    b_1..b_k] (EVs ``evs`` (B, M)). ``refine`` (B, k, 3, H, W): the refinement head's weights
+    over [a_g, b_g, the matched reference], what each L_g is made of; then the reference's
+    total weight is w_ref + sum_g w_L_g r_g and warp a_g's w_a_g + w_L_g a_g (so where both warps
+    are occluded and L_g is the re-exposed reference, it counts as the reference). None: each
+    L_g counts as a capture of its own at its EV."""
+    k = (shares.shape[1] - 1) // 3
+    n = torch.exp2(-NOISE_EV_SLOPE * (evs - ev_ref.unsqueeze(1))).view(*evs.shape, 1, 1)
+    w_ref, w_l = shares[:, :1], shares[:, 1:1 + k]
+    w_a, w_b = shares[:, 1 + k:1 + 2 * k], shares[:, 1 + 2 * k:]
+    n_k = n[:, 1 + k:1 + 2 * k]  # a_g, b_g and L_g share their EV
+    if refine is None:  # L_g as a capture of its own
+        own = w_ref.square() + ((w_l.square() + w_a.square() + w_b.square()) * n_k.square()).sum(1, True)
+        return own.sqrt()
+    c_ref = w_ref + (w_l * refine[:, :, 2]).sum(1, keepdim=True)
+    c_a, c_b = w_a + w_l * refine[:, :, 0], w_b + w_l * refine[:, :, 1]
+    return (c_ref.square() + ((c_a.square() + c_b.square()) * n_k.square()).sum(1, True)).sqrt()
 
 
 def merge_candidates(head: MergeHead, ref_lin: Tensor, ev_ref: Tensor, missing: Tensor,
@@ -47,8 +70,8 @@ def merge_candidates(head: MergeHead, ref_lin: Tensor, ev_ref: Tensor, missing: 
                      learned: bool = True, scale: int | None = None,
                      linear: tuple[Tensor, Tensor] | None = None, clipped_mean: bool = False,
                      exposure_weight: bool = True, denoise: Tensor | None = None,
-                     noise_map: bool = True, return_noise: bool = False
-                     ) -> Tensor | tuple[Tensor, Tensor | None]:
+                     noise_map: bool = True, return_noise: bool = False,
+                     refine_weights: Tensor | None = None) -> Tensor | tuple[Tensor, Tensor | None]:
     """``head`` over the candidates [ref, L_1..L_k, warps a_1..a_k, b_1..b_k].
 
     Shapes: ref_lin (B, 3, H, W), ev_ref (B,), the rest (B, k, C, H, W) and ev_k (B, k).
@@ -68,6 +91,8 @@ def merge_candidates(head: MergeHead, ref_lin: Tensor, ev_ref: Tensor, missing: 
     brighter warps are occluded or clipped) are filtered by their own, higher, noise.
     ``return_noise``: also return that map (B, 1, H, W; None without ``noise_map``), for a
     caller that filters later (the tiles of a large frame, :mod:`hdrnet.models.tiling`).
+    ``refine_weights``: the refinement head's weights, (B, k, 3, H, W), for the map
+    (:func:`merge_noise`).
     """
     ref_code = CANONICAL.forward(ref_lin)
     # candidates kept as lists of (B, 3, H, W): no (B, M, 3, H, W) stacks at full resolution
@@ -97,11 +122,9 @@ def merge_candidates(head: MergeHead, ref_lin: Tensor, ev_ref: Tensor, missing: 
         torch.cat([occ_a, occ_b], 1).flatten(1, 2),
         gaps.view(*gaps.shape, 1, 1).expand(-1, -1, *ref_code.shape[-2:]),
     ]
-    # each candidate's noise relative to the reference's, for the filter's noise map
-    noise = (torch.exp2(-NOISE_EV_SLOPE * (evs - ev_ref.unsqueeze(1)))
-             if (denoise is not None or return_noise) and noise_map else None)
-    hdr = head(lins, prior, feats, learned=learned, scale=scale, gains=torch.exp2(-evs), noise=noise)
-    hdr, rel = hdr if noise is not None else (hdr, None)
+    want_map = (denoise is not None or return_noise) and noise_map  # the filter's noise map
+    hdr = head(lins, prior, feats, learned=learned, scale=scale, gains=torch.exp2(-evs), weights=want_map)
+    hdr, rel = (hdr[0], merge_noise(hdr[1], evs, ev_ref, refine_weights)) if want_map else (hdr, None)
     if clipped_mean:
         k = ev_k.shape[1]
         hdr = mean_where_clipped(hdr, ref_code, ev_ref, lins[1 + k:1 + 2 * k], lins[1 + 2 * k:],

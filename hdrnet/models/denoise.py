@@ -154,7 +154,8 @@ def _bilateral_padded(padded: Tensor, sigma: Tensor, radius: int, sigma_space: f
             q = flat[..., start - o:start + n]  # positions q; their neighbours q + o
             sq = functools.reduce(torch.add, (flat[..., start:start + n + o] - q).abs_().unbind(1))
             sq = sq.unsqueeze(1).square_()  # [B, 1, n + o]: squared distance of q to q + o
-            space = torch.tensor(-(dx * dx + dy * dy) / (2.0 * sigma_space ** 2), dtype=inv.dtype)
+            space = torch.tensor(-(dx * dx + dy * dy) / (2.0 * sigma_space ** 2), dtype=inv.dtype,
+                                 device=inv.device)
             for near, at in ((sq[..., o:], start + o), (sq[..., :n], start - o)):
                 weight = torch.addcmul(space, near, inv).clamp_min_(-30.0).exp_()
                 den.add_(weight)

@@ -64,11 +64,10 @@ class HeadUNet(nn.Module):
 
 
 def _blend(logits: Tensor, candidates: Sequence[Tensor], gains: Tensor | None = None,
-           noise: Tensor | None = None) -> Tensor | tuple[Tensor, Tensor]:
+           weights: bool = False) -> Tensor | tuple[Tensor, Tensor]:
     """Softmax-weighted sum of M candidates, each (B, C, H, W), with logits (B, M, H, W);
     ``gains`` (B, M) scale each candidate (folded into its weight). -> (B, C, H, W); with
-    ``noise`` (B, M), each candidate's relative noise, also the blend's, (B, 1, H, W):
-    sqrt(sum_i (w_i noise_i)^2) over the softmax weights w_i (the candidates as independent).
+    ``weights``, also the softmax weights (B, M, H, W), detached (for the noise map).
 
     Accumulated candidate by candidate: no (B, M, C, H, W) stack is built or multiplied, which
     halves the full-resolution memory traffic of the blend."""
@@ -77,16 +76,13 @@ def _blend(logits: Tensor, candidates: Sequence[Tensor], gains: Tensor | None = 
     if len(candidates) != logits.shape[1]:
         raise ValueError(f"{len(candidates)} candidates for {logits.shape[1]} weight maps")
     w = torch.softmax(logits, dim=1)
-    rel = None
-    if noise is not None:  # sqrt(sum_i (w_i n_i)^2): the blend's noise, candidates independent
-        rel = sum((w[:, i:i + 1] * noise[:, i].view(-1, 1, 1, 1)).square()
-                  for i in range(w.shape[1])).sqrt()
+    shares = w.detach() if weights else None
     if gains is not None:
         w = w * gains.view(*gains.shape, 1, 1)
     out = w[:, :1] * candidates[0]
     for i in range(1, len(candidates)):
         out = out.addcmul_(w[:, i : i + 1], candidates[i])  # autograd keeps w and c, not out
-    return out if rel is None else (out, rel)
+    return out if shares is None else (out, shares)
 
 
 def _downsampled(parts: Sequence[Tensor], scale: int) -> tuple[Tensor, tuple[int, int]]:
@@ -128,13 +124,15 @@ class RefineHead(nn.Module):
 
     def forward(self, ref_matched: Tensor, warp_a: Tensor, warp_b: Tensor, occ_a: Tensor,
                 occ_b: Tensor, ev_gap: Tensor, learned: bool = True,
-                scale: int | None = None) -> Tensor:
+                scale: int | None = None, weights: bool = False) -> Tensor | tuple[Tensor, Tensor]:
         """All images (B, C, H, W) in canonical codes; masks (B, 1, H, W); ev_gap (B,) = EV of
         the missing exposure minus the reference's. ``learned=False`` uses the prior alone;
         ``scale`` overrides the head's resolution divisor for this call.
 
         Returns:
-            L, (B, 3, H, W) canonical codes in [0, 1].
+            L, (B, 3, H, W) canonical codes in [0, 1]; with ``weights``, also the blend's
+            weights (B, 3, H, W) over [warp a, warp b, matched reference], detached (what L is
+            made of, for the merge's noise map).
         """
         prior = torch.cat([
             torch.log(1.0 - occ_a + PRIOR_EPS),
@@ -143,13 +141,15 @@ class RefineHead(nn.Module):
         ], 1)  # [B, 3, H, W]
         candidates = [warp_a, warp_b, ref_matched]
         if not learned:
-            return _blend(prior, candidates)
+            return _blend(prior, candidates, weights=weights)
         gap = ev_gap.view(-1, 1, 1, 1).expand_as(occ_a) / 4.0
         out = _run_unet(self.net, [ref_matched, warp_a, warp_b, occ_a, occ_b, gap],
                         self.scale if scale is None else int(scale))
         logits, residual = out[:, :3], out[:, 3:]
-        blended = _blend(prior + logits, candidates)
-        return (blended + REFINE_RESIDUAL * torch.tanh(residual)).clamp(0.0, 1.0)
+        blended = _blend(prior + logits, candidates, weights=weights)
+        blended, w = blended if weights else (blended, None)
+        out = (blended + REFINE_RESIDUAL * torch.tanh(residual)).clamp(0.0, 1.0)
+        return out if w is None else (out, w)
 
 
 class MergeHead(nn.Module):
@@ -172,7 +172,7 @@ class MergeHead(nn.Module):
 
     def forward(self, hdrs: Sequence[Tensor], prior: Tensor, features: Sequence[Tensor],
                 learned: bool = True, scale: int | None = None,
-                gains: Tensor | None = None, noise: Tensor | None = None
+                gains: Tensor | None = None, weights: bool = False
                 ) -> Tensor | tuple[Tensor, Tensor]:
         """
         Args:
@@ -183,20 +183,19 @@ class MergeHead(nn.Module):
             scale: the head's resolution divisor for this call (default its own).
             gains: (B, M) factors that bring each candidate to EV-0 units (e.g. 2^-EV of a
                 linear exposure); None: the candidates are HDR already.
-            noise: (B, M) each candidate's noise relative to the others'; given, the
-                merge's own relative noise (B, 1, H, W) is returned too, from the blend
-                weights (:func:`_blend`; the gain residual moves signal and noise alike).
+            weights: also return the blend's softmax weights (B, M, H, W), detached (for
+                the noise map; the gain residual moves signal and noise alike).
 
         Returns:
-            (B, 3, H, W) HDR, >= 0 (and with ``noise``, the relative noise map).
+            (B, 3, H, W) HDR, >= 0 (and with ``weights``, the weights).
         """
         logits = torch.log(prior + PRIOR_EPS)
         if not learned:
-            return _blend(logits, hdrs, gains, noise)
+            return _blend(logits, hdrs, gains, weights)
         if isinstance(features, Tensor):  # one (B, F, H, W) tensor
             features = [features]
         out = _run_unet(self.net, features, self.scale if scale is None else int(scale))
-        merged = _blend(logits + out[:, : self.num_candidates], hdrs, gains, noise)
-        merged, rel = merged if noise is not None else (merged, None)
+        merged = _blend(logits + out[:, : self.num_candidates], hdrs, gains, weights)
+        merged, w = merged if weights else (merged, None)
         merged = merged * torch.exp(MERGE_RESIDUAL * torch.tanh(out[:, self.num_candidates:]))
-        return merged if rel is None else (merged, rel)
+        return merged if w is None else (merged, w)

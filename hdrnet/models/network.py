@@ -448,8 +448,7 @@ class HDRNet(nn.Module):
                 rows = slice(g * b, (g + 1) * b)
                 flow_ref_to[:, i], flow_ref_to[:, j] = fa[rows], fb[rows]
                 flow_to_ref[:, i], flow_to_ref[:, j] = fa_back[rows], fb_back[rows]
-        # the neighbours' linear values (the missing exposure) warped onto the reference, and
-        # their occlusion masks [kB, 1, H, W] on the flows' own grid (brighter ones: looser)
+        # the neighbours warped onto the reference; occlusion masks on the flow grid (brighter: looser)
         tol = fb_tolerance(darker).to(ref.dtype)
         warp_a, occ_a = warp_with_mask(grp(lin, ia), fa, fa_back, grid, tol)
         warp_b, occ_b = warp_with_mask(grp(lin, ib), fb, fb_back, grid, tol)
@@ -464,26 +463,27 @@ class HDRNet(nn.Module):
         gain = torch.exp2(ev_k - ev_ref.repeat(k)).view(-1, 1, 1, 1)
         ref_matched = CANONICAL.forward((ref_lin * gain).clamp(0.0, 1.0))
         code_a, code_b = CANONICAL.forward(warp_a), CANONICAL.forward(warp_b)
-        missing = self.refine(ref_matched, code_a, code_b, occ_a, occ_b,
-                              ev_k - ev_ref.repeat(k),
+        with_map = ablation.noise_map and (ablation.denoise or noise_map)  # what L is made of, for it
+        missing = self.refine(ref_matched, code_a, code_b, occ_a, occ_b, ev_k - ev_ref.repeat(k),
                               learned=self.refinement and ablation.refinement,
-                              scale=self.refine.scale * scales.heads)
+                              scale=self.refine.scale * scales.heads, weights=with_map)
+        missing, made_of = missing if with_map else (missing, None)
         if not intermediates:
             del ref_matched, ref_lin  # the largest inputs of the refinement, not of the merge
 
         def per_group(x: Tensor) -> Tensor:  # [kB, ...] -> [B, k, ...]
             return x.reshape(k, b, *x.shape[1:]).transpose(0, 1)
 
-        hdr = self.merge_candidates(ref, ev_ref, per_group(missing), per_group(code_a),
-                                    per_group(code_b), per_group(occ_a), per_group(occ_b),
-                                    per_group(ev_k), learned=ablation.learned_merge,
-                                    scale=self.merge.scale * scales.heads, clipped_mean=ablation.clipped_mean,
-                                    linear=(per_group(warp_a), per_group(warp_b)),
-                                    exposure_weight=ablation.exposure_weight,
-                                    denoise=ev.amin(1) if ablation.denoise else None,
-                                    noise_map=ablation.noise_map, return_noise=noise_map)
+        hdr = self.merge_candidates(
+            ref, ev_ref, *map(per_group, (missing, code_a, code_b, occ_a, occ_b, ev_k)),
+            learned=ablation.learned_merge, scale=self.merge.scale * scales.heads,
+            clipped_mean=ablation.clipped_mean, linear=(per_group(warp_a), per_group(warp_b)),
+            exposure_weight=ablation.exposure_weight, denoise=ev.amin(1) if ablation.denoise else None,
+            noise_map=ablation.noise_map, return_noise=noise_map,
+            refine_weights=None if made_of is None else per_group(made_of))
+        hdr, rel = hdr if noise_map else (hdr, None)
         if not intermediates:
-            return {"hdr": hdr[0], "noise_map": hdr[1]} if noise_map else {"hdr": hdr}
+            return {"hdr": hdr} if rel is None else {"hdr": hdr, "noise_map": rel}
         return {
             "hdr": hdr,
             "missing": per_group(missing),
@@ -495,6 +495,6 @@ class HDRNet(nn.Module):
             "flow_to_ref": flow_to_ref,
         }
 
-    def merge_candidates(self, *args, **kwargs) -> Tensor:
+    def merge_candidates(self, *args, **kwargs) -> Tensor | tuple[Tensor, Tensor | None]:
         """:func:`hdrnet.models.candidates.merge_candidates` with this network's merge head."""
         return merge_candidates(self.merge, *args, **kwargs)
