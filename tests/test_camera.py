@@ -197,6 +197,23 @@ def test_clipped_floor_keeps_a_merge_at_least_at_a_clipped_references_value():
     assert torch.equal(clipped_floor(brighter, ref, torch.tensor([-2.0])), brighter)
 
 
+def test_merge_limits_clamp_equals_the_floor_then_the_band_bit_for_bit():
+    from hdrnet.photometry import clipped_floor, merge_limits, reference_band
+
+    g = torch.Generator().manual_seed(4)
+    ref = torch.rand(2, 3, 24, 20, generator=g) ** 2
+    ref[0, :, :4] = 1.0  # clipped
+    ref[1, 1, 4:9] = 0.995
+    ref[1, :, 9:12] = 0.0  # black
+    ev = torch.tensor([-2.0, 1.0])
+    hdr = torch.rand(2, 3, 24, 20, generator=g) * 6.0
+    lower, upper = merge_limits(ref, ev)
+    want = reference_band(clipped_floor(hdr, ref, ev), ref, ev)
+    assert torch.equal(hdr.clamp(lower, upper), want)
+    assert not torch.equal(want, hdr)  # both bounds bind somewhere
+    assert bool(torch.isinf(upper).any()) and bool(torch.isinf(lower).any())
+
+
 def test_reference_band_keeps_a_merge_near_a_well_exposed_reference():
     from hdrnet.photometry import CANONICAL, REFERENCE_TOLERANCE, reference_band
 
