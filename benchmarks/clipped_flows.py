@@ -1,0 +1,128 @@
+"""How much of hdrnet's error is its flows where the reference clips: the graph with the
+renderer's true flows put in there, against the graph as it is and the true flows everywhere.
+
+    python benchmarks/clipped_flows.py                                 # pans with an object
+    python benchmarks/clipped_flows.py --noise-scale 0.25 --motion fast --samples 8
+
+Runs a shipped model on the quality benchmark's windows (the seeds of ``benchmarks/quality.py
+--paired --photos 1 --content pan_object|pan|layers``) four ways and prints, per reference
+exposure, the mean PSNR-T, PSNR-L and PSNR-L over the brightest 4 %, the share of the frame
+that clips, and the end-point error (px) of the flows reference -> neighbours there:
+
+- ``hdrnet``: the graph as it is;
+- ``true_in_clipped``: the graph's own final flows (after its fills), with the true flows
+  where the reference's brightest channel code is at least ``--clip-code`` and, for the
+  backward flows, where a neighbour's pixel lands there, then the same heads: what perfect
+  flows in the clipped region alone would give;
+- ``true_flow``: the true flows everywhere, no fills (the quality benchmark's true-flow row);
+- ``true_with_fills``: the true flows with the graph's own fills run on them (its unseen
+  fill's neighbour flows and its global motion fits): what the fills cost a right flow.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+import quality as Q  # the benchmark's windows and seeds (this script's own folder)
+import torch
+
+from hdrnet.data.datasets import PanningHDRVideoDataset, SyntheticHDRVideoDataset
+from hdrnet.data.synthetic import SceneConfig
+from hdrnet.inference import auto_scale, load_model
+from hdrnet.metrics import hdr_metrics, psnr_l_brightest
+from hdrnet.models.inputs import Flows, Frames
+from hdrnet.models.warp import backward_warp
+
+WAYS = ("hdrnet", "true_in_clipped", "true_flow", "true_with_fills")
+
+
+def windows(args: argparse.Namespace, k: int, hw: tuple[int, int]) -> list:
+    """The quality benchmark's paired window sets (one per reference exposure)."""
+    pattern = (-2.0, 1.0) if k == 2 else (-2.0, 0.0, 2.0)
+    seed = Q.BENCH_SEED + 1000 * k + (0 if args.motion == "slow" else 500)
+    scene = SceneConfig(photo_probability=1.0)
+    if args.content == "layers":
+        return [SyntheticHDRVideoDataset(args.samples, size=hw, exposures=pattern, seed=seed,
+                                         motion=args.motion, scene=scene, phase=phase,
+                                         noise_scale=args.noise_scale) for phase in range(k)]
+    return [PanningHDRVideoDataset(args.samples, hw, pattern, seed + 100,
+                                   pan_range=Q.pan_rates(hw, args.motion), scene=scene,
+                                   phase=phase, moving_object=args.content == "pan_object",
+                                   noise_scale=args.noise_scale) for phase in range(k)]
+
+
+def true_in_region(own: Flows, true: Flows, region: torch.Tensor) -> Flows:
+    """``own``'s window flows (1, N, 2, H, W) with ``true``'s where the reference's ``region``
+    (1, 1, H, W) in [0, 1] is, and the backward flows where a neighbour's pixel lands in it."""
+    n = own.ref_to.shape[1]
+    landed = torch.stack([backward_warp(region, own.to_ref[:, j]) for j in range(n)], 1)
+    region = region[:, None]
+    return Flows(own.ref_to + region * (true.ref_to - own.ref_to),
+                 own.to_ref + landed * (true.to_ref - own.to_ref))
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--size", default="384x256")
+    p.add_argument("--motion", default="slow", choices=("slow", "fast"))
+    p.add_argument("--content", default="pan_object", choices=("layers", "pan", "pan_object"))
+    p.add_argument("--exposures", type=int, default=2, choices=(2, 3))
+    p.add_argument("--samples", type=int, default=8, help="scenes (each once per reference)")
+    p.add_argument("--noise-scale", type=float, default=1.0)
+    p.add_argument("--clip-code", type=float, default=0.9,
+                   help="the reference's brightest channel code from which a pixel counts as clipped")
+    p.add_argument("--ways", default=",".join(WAYS), help="comma-separated subset of the ways")
+    p.add_argument("--threads", type=int, default=1)
+    args = p.parse_args(argv)
+    ways = [w for w in WAYS if w in args.ways.split(",")]
+    torch.set_num_threads(args.threads)
+    hw = Q.parse_size(args.size)
+    net = load_model(None, args.exposures)
+    scales = auto_scale(net, *hw)
+    scores: dict[tuple[str, int], list[list[float]]] = {}
+    for phase, ds in enumerate(windows(args, args.exposures, hw)):
+        for s in range(args.samples):
+            sample = ds[s]
+            c = sample["ev"].shape[0] // 2
+            ev_min = float(sample["ev"].min())
+            frames = Frames(sample["ldr"][None], sample["lin"][None], sample["ev"][None]).stacked()
+            true = Flows(sample["flow_ref_to"][None], sample["flow_to_ref"][None])
+            clipped = (sample["ldr"][c].amax(0) >= args.clip_code).to(frames.lin.dtype)[None, None]
+            with torch.no_grad():
+                own, _ = net.window_flows(frames, scales)
+                own = own.stacked()
+                out = net(frames, own, scales=scales)
+                final = Flows(out["flow_ref_to"], out["flow_to_ref"])
+                flows = {"hdrnet": final, "true_in_clipped": true_in_region(final, true, clipped),
+                         "true_flow": true,
+                         "true_with_fills": Flows(true.ref_to, true.to_ref, own.between,
+                                                  own.motion, own.motion_trust)}
+                for way in ways:
+                    res = out if way == "hdrnet" else net(frames, flows[way], scales=scales)
+                    used = Flows(res["flow_ref_to"], res["flow_to_ref"])
+                    hdr, gt = res["hdr"], sample["hdr"][None]
+                    met = hdr_metrics(hdr, gt, ev_min)
+                    err = (used.ref_to - true.ref_to).norm(dim=2)  # [1, N, H, W]
+                    err = torch.cat([err[:, :c], err[:, c + 1:]], 1).mean(1, keepdim=True)
+                    share = float(clipped.mean())
+                    epe = float((err * clipped).sum() / clipped.sum()) if share > 0 else float("nan")
+                    scores.setdefault((way, phase), []).append(
+                        [float(met["psnr_t"]), float(met["psnr_l"]),
+                         float(psnr_l_brightest(hdr, gt, ev_min)), share, epe])
+    print(f"{args.exposures} exposures, {args.content} {args.size}, {args.motion}, noise x "
+          f"{args.noise_scale:g}, {args.samples} scenes per reference exposure; clipped: "
+          f"reference code >= {args.clip_code:g}")
+    print("| way | reference | PSNR-T | PSNR-L | PSNR-L brightest 4 % | clipped share | "
+          "EPE where clipped (px) |")
+    print("|---|---|---|---|---|---|---|")
+    for way in ways:
+        for phase in range(args.exposures):
+            m = np.nanmean(np.array(scores[(way, phase)]), 0)
+            print(f"| {way} | {phase} | {m[0]:.2f} | {m[1]:.2f} | {m[2]:.2f} | {m[3]:.3f} | "
+                  f"{m[4]:.3f} |")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
