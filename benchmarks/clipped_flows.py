@@ -3,20 +3,25 @@ renderer's true flows put in there, against the graph as it is and the true flow
 
     python benchmarks/clipped_flows.py                                 # pans with an object
     python benchmarks/clipped_flows.py --noise-scale 0.25 --motion fast --samples 8
+    python benchmarks/clipped_flows.py --content layers --size 1080p --samples 3 --dark-code 0.15
 
 Runs a shipped model on the quality benchmark's windows (the seeds of ``benchmarks/quality.py
 --paired --photos 1 --content pan_object|pan|layers``) four ways and prints, per reference
 exposure, the mean PSNR-T, PSNR-L and PSNR-L over the brightest 4 %, the share of the frame
-that clips, and the end-point error (px) of the flows reference -> neighbours there:
+in the region (where the reference clips, or with ``--dark-code`` where it is dark), and the
+end-point error (px) of the flows reference -> neighbours there:
 
 - ``hdrnet``: the graph as it is;
-- ``true_in_clipped``: the graph's own final flows (after its fills), with the true flows
-  where the reference's brightest channel code is at least ``--clip-code`` and, for the
+- ``true_in_region``: the graph's own final flows (after its fills), with the true flows
+  where the reference's brightest channel code is at least ``--clip-code`` (or at most
+  ``--dark-code``) and, for the
   backward flows, where a neighbour's pixel lands there, then the same heads: what perfect
-  flows in the clipped region alone would give;
+  flows in that region alone would give;
 - ``true_flow``: the true flows everywhere, no fills (the quality benchmark's true-flow row);
 - ``true_with_fills``: the true flows with the graph's own fills run on them (its unseen
-  fill's neighbour flows and its global motion fits): what the fills cost a right flow.
+  fill's neighbour flows and its global motion fits): what the fills cost a right flow;
+- ``dis`` (only if asked, ``--ways``): OpenCV DIS flows on exposure-matched frames, as the
+  quality benchmark's ``dis`` row, with the same heads.
 """
 
 from __future__ import annotations
@@ -34,7 +39,8 @@ from hdrnet.metrics import hdr_metrics, psnr_l_brightest
 from hdrnet.models.inputs import Flows, Frames
 from hdrnet.models.warp import backward_warp
 
-WAYS = ("hdrnet", "true_in_clipped", "true_flow", "true_with_fills")
+WAYS = ("hdrnet", "true_in_region", "true_flow", "true_with_fills", "dis")
+DEFAULT_WAYS = WAYS[:4]
 
 
 def windows(args: argparse.Namespace, k: int, hw: tuple[int, int]) -> list:
@@ -72,7 +78,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--noise-scale", type=float, default=1.0)
     p.add_argument("--clip-code", type=float, default=0.9,
                    help="the reference's brightest channel code from which a pixel counts as clipped")
-    p.add_argument("--ways", default=",".join(WAYS), help="comma-separated subset of the ways")
+    p.add_argument("--dark-code", type=float, default=None,
+                   help="the region is instead where the reference's brightest channel code is "
+                        "at most this (its shadows)")
+    p.add_argument("--ways", default=",".join(DEFAULT_WAYS),
+                   help=f"comma-separated subset of {','.join(WAYS)}")
     p.add_argument("--threads", type=int, default=1)
     args = p.parse_args(argv)
     ways = [w for w in WAYS if w in args.ways.split(",")]
@@ -88,16 +98,20 @@ def main(argv: list[str] | None = None) -> int:
             ev_min = float(sample["ev"].min())
             frames = Frames(sample["ldr"][None], sample["lin"][None], sample["ev"][None]).stacked()
             true = Flows(sample["flow_ref_to"][None], sample["flow_to_ref"][None])
-            clipped = (sample["ldr"][c].amax(0) >= args.clip_code).to(frames.lin.dtype)[None, None]
+            top = sample["ldr"][c].amax(0)
+            inside = top >= args.clip_code if args.dark_code is None else top <= args.dark_code
+            region = inside.to(frames.lin.dtype)[None, None]
             with torch.no_grad():
                 own, _ = net.window_flows(frames, scales)
                 own = own.stacked()
                 out = net(frames, own, scales=scales)
                 final = Flows(out["flow_ref_to"], out["flow_to_ref"])
-                flows = {"hdrnet": final, "true_in_clipped": true_in_region(final, true, clipped),
+                flows = {"hdrnet": final, "true_in_region": true_in_region(final, true, region),
                          "true_flow": true,
                          "true_with_fills": Flows(true.ref_to, true.to_ref, own.between,
                                                   own.motion, own.motion_trust)}
+                if "dis" in ways:
+                    flows["dis"] = Flows(*Q.dis_flows(sample))
                 for way in ways:
                     res = out if way == "hdrnet" else net(frames, flows[way], scales=scales)
                     used = Flows(res["flow_ref_to"], res["flow_to_ref"])
@@ -105,16 +119,17 @@ def main(argv: list[str] | None = None) -> int:
                     met = hdr_metrics(hdr, gt, ev_min)
                     err = (used.ref_to - true.ref_to).norm(dim=2)  # [1, N, H, W]
                     err = torch.cat([err[:, :c], err[:, c + 1:]], 1).mean(1, keepdim=True)
-                    share = float(clipped.mean())
-                    epe = float((err * clipped).sum() / clipped.sum()) if share > 0 else float("nan")
+                    share = float(region.mean())
+                    epe = float((err * region).sum() / region.sum()) if share > 0 else float("nan")
                     scores.setdefault((way, phase), []).append(
                         [float(met["psnr_t"]), float(met["psnr_l"]),
                          float(psnr_l_brightest(hdr, gt, ev_min)), share, epe])
     print(f"{args.exposures} exposures, {args.content} {args.size}, {args.motion}, noise x "
-          f"{args.noise_scale:g}, {args.samples} scenes per reference exposure; clipped: "
-          f"reference code >= {args.clip_code:g}")
-    print("| way | reference | PSNR-T | PSNR-L | PSNR-L brightest 4 % | clipped share | "
-          "EPE where clipped (px) |")
+          f"{args.noise_scale:g}, {args.samples} scenes per reference exposure; region: "
+          + (f"reference code >= {args.clip_code:g}" if args.dark_code is None
+             else f"reference code <= {args.dark_code:g}"))
+    print("| way | reference | PSNR-T | PSNR-L | PSNR-L brightest 4 % | region share | "
+          "EPE in the region (px) |")
     print("|---|---|---|---|---|---|---|")
     for way in ways:
         for phase in range(args.exposures):

@@ -93,18 +93,18 @@ def test_search_from_truth_runs_and_its_true_flows_reach_the_network():
 
 @pytest.mark.slow
 def test_clipped_flows_puts_the_true_flows_where_the_reference_clips_and_nowhere_else():
-    """The diagnostic's true-in-clipped way has no flow error where the reference clips, the
+    """The diagnostic's true-in-region way has no flow error where the reference clips, the
     graph's own flows have some, and the true flows with the graph's fills run on them move."""
     res = _run([sys.executable, "benchmarks/clipped_flows.py", "--size", "96x64", "--samples",
                 "1", "--clip-code", "0.5"], ROOT)
     assert res.returncode == 0, res.stderr[-3000:]
     rows = [line.split("|")[1:-1] for line in res.stdout.splitlines() if line.startswith("| ")
-            and line.split("|")[1].strip() in {"hdrnet", "true_in_clipped", "true_flow",
+            and line.split("|")[1].strip() in {"hdrnet", "true_in_region", "true_flow",
                                                 "true_with_fills"}]
     epe = {(r[0].strip(), int(r[1])): float(r[6]) for r in rows}
     assert len(epe) == 8  # four ways x two reference exposures
     for ref in (0, 1):
-        assert epe[("true_in_clipped", ref)] == 0.0 == epe[("true_flow", ref)]
+        assert epe[("true_in_region", ref)] == 0.0 == epe[("true_flow", ref)]
         assert epe[("hdrnet", ref)] > 0.0
     assert max(epe[("true_with_fills", ref)] for ref in (0, 1)) > 0.0
 
