@@ -32,8 +32,6 @@ import numpy as np
 import quality as Q  # the benchmark's windows and seeds (this script's own folder)
 import torch
 
-from hdrnet.data.datasets import PanningHDRVideoDataset, SyntheticHDRVideoDataset
-from hdrnet.data.synthetic import SceneConfig
 from hdrnet.inference import auto_scale, load_model
 from hdrnet.metrics import hdr_metrics, psnr_l_brightest
 from hdrnet.models.inputs import Flows, Frames
@@ -41,21 +39,6 @@ from hdrnet.models.warp import backward_warp
 
 WAYS = ("hdrnet", "true_in_region", "true_flow", "true_with_fills", "dis")
 DEFAULT_WAYS = WAYS[:4]
-
-
-def windows(args: argparse.Namespace, k: int, hw: tuple[int, int]) -> list:
-    """The quality benchmark's paired window sets (one per reference exposure)."""
-    pattern = (-2.0, 1.0) if k == 2 else (-2.0, 0.0, 2.0)
-    seed = Q.BENCH_SEED + 1000 * k + (0 if args.motion == "slow" else 500)
-    scene = SceneConfig(photo_probability=1.0)
-    if args.content == "layers":
-        return [SyntheticHDRVideoDataset(args.samples, size=hw, exposures=pattern, seed=seed,
-                                         motion=args.motion, scene=scene, phase=phase,
-                                         noise_scale=args.noise_scale) for phase in range(k)]
-    return [PanningHDRVideoDataset(args.samples, hw, pattern, seed + 100,
-                                   pan_range=Q.pan_rates(hw, args.motion), scene=scene,
-                                   phase=phase, moving_object=args.content == "pan_object",
-                                   noise_scale=args.noise_scale) for phase in range(k)]
 
 
 def true_in_region(own: Flows, true: Flows, region: torch.Tensor) -> Flows:
@@ -91,7 +74,9 @@ def main(argv: list[str] | None = None) -> int:
     net = load_model(None, args.exposures)
     scales = auto_scale(net, *hw)
     scores: dict[tuple[str, int], list[list[float]]] = {}
-    for phase, ds in enumerate(windows(args, args.exposures, hw)):
+    sets = Q.window_sets(args.content, hw, args.exposures, args.motion, args.samples, 1.0,
+                         True, args.noise_scale)
+    for phase, ds in enumerate(sets):
         for s in range(args.samples):
             sample = ds[s]
             c = sample["ev"].shape[0] // 2

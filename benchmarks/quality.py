@@ -204,10 +204,34 @@ def make_grid(rows: list[list[np.ndarray]], path: Path) -> None:
     write_ldr(path, np.clip(grid, 0, 1), bits=8)
 
 
-def evaluate(args: argparse.Namespace) -> list[dict]:
+#: the benchmark's EV cycles per exposure count
+PATTERNS = {2: (-2.0, 1.0), 3: (-2.0, 0.0, 2.0)}
+
+
+def window_sets(content: str, hw: tuple[int, int], k: int, motion: str, samples: int,
+                photos: float, paired: bool, noise_scale: float) -> list:
+    """The benchmark's held-out windows of one row: one dataset, or with ``paired`` one per
+    reference exposure (every scene once per phase of the cycle, the same scene, camera and
+    noise seeds). ``content``: layers, pan or pan_object (``--content``)."""
     from hdrnet.data.datasets import PanningHDRVideoDataset, SyntheticHDRVideoDataset
     from hdrnet.data.synthetic import SceneConfig
 
+    phases = range(k) if paired else [None]
+    seed = BENCH_SEED + 1000 * k + (0 if motion == "slow" else 500)
+    scene = SceneConfig(photo_probability=photos)
+    if content in ("pan", "pan_object"):  # a turning camera over a wide scene
+        return [PanningHDRVideoDataset(samples, hw, PATTERNS[k], seed + 100,
+                                       pan_range=pan_rates(hw, motion), scene=scene, phase=phase,
+                                       moving_object=content == "pan_object",
+                                       noise_scale=noise_scale)
+                for phase in phases]
+    return [SyntheticHDRVideoDataset(samples, size=hw, exposures=PATTERNS[k], seed=seed,
+                                     motion=motion, scene=scene, phase=phase,
+                                     noise_scale=noise_scale)
+            for phase in phases]
+
+
+def evaluate(args: argparse.Namespace) -> list[dict]:
     torch.set_num_threads(args.threads)
     nets = {}
     for k in (int(v) for v in args.exposures.split(",")):
@@ -216,28 +240,14 @@ def evaluate(args: argparse.Namespace) -> list[dict]:
         except ValueError as exc:
             print(f"skipping {k} exposures: {exc}", file=sys.stderr)
     cnn_only = load_model(args.cnn_only_weights) if args.cnn_only_weights else None
-    patterns = {2: [-2.0, 1.0], 3: [-2.0, 0.0, 2.0]}
     results, grid_rows = [], []
     for (k, net), size, motion in itertools.product(nets.items(), args.sizes.split(","),
                                                     args.motions.split(",")):
         hw = parse_size(size)
         # --paired: every scene once per reference exposure (the same scene, camera and noise
         # seeds), so the per-reference means compare like with like
-        phases = range(k) if args.paired else [None]
-        seed = BENCH_SEED + 1000 * k + (0 if motion == "slow" else 500)
-        if args.content in ("pan", "pan_object"):  # a turning camera over a wide scene
-            sets = [PanningHDRVideoDataset(args.samples, hw, tuple(patterns[k]), seed + 100,
-                                           pan_range=pan_rates(hw, motion),
-                                           scene=SceneConfig(photo_probability=args.photos),
-                                           phase=phase, moving_object=args.content == "pan_object",
-                                           noise_scale=args.noise_scale)
-                    for phase in phases]
-        else:
-            sets = [SyntheticHDRVideoDataset(args.samples, size=hw, exposures=tuple(patterns[k]),
-                                             seed=seed, motion=motion,
-                                             scene=SceneConfig(photo_probability=args.photos),
-                                             phase=phase, noise_scale=args.noise_scale)
-                    for phase in phases]
+        sets = window_sets(args.content, hw, k, motion, args.samples, args.photos, args.paired,
+                           args.noise_scale)
         methods = ["hdrnet", "no_denoise", "no_noise_map", "no_exposure_weight", "no_sharp_warp",
                    "no_clipped_mean", "no_clip_test", "no_occlusion_fixing",
                    "no_refinement", "no_learned_merge", "no_alignment", "dis",
@@ -269,7 +279,7 @@ def evaluate(args: argparse.Namespace) -> list[dict]:
             c = sample["ev"].shape[0] // 2
             # which exposure of the cycle the reference is: 0 = the darkest
             ref_type = int(np.argmin([abs(e - float(sample["ev"][c]))
-                                      for e in sorted(patterns[k])]))
+                                      for e in sorted(PATTERNS[k])]))
             outs = {}
             for m in methods:
                 model = cnn_only if m == "cnn_only" else net
