@@ -86,6 +86,7 @@ def main(argv: list[str] | None = None) -> int:
             top = sample["ldr"][c].amax(0)
             inside = top >= args.clip_code if args.dark_code is None else top <= args.dark_code
             region = inside.to(frames.lin.dtype)[None, None]
+            share = float(region.mean())
             with torch.no_grad():
                 own, _ = net.window_flows(frames, scales)
                 own = own.stacked()
@@ -104,7 +105,6 @@ def main(argv: list[str] | None = None) -> int:
                     met = hdr_metrics(hdr, gt, ev_min)
                     err = (used.ref_to - true.ref_to).norm(dim=2)  # [1, N, H, W]
                     err = torch.cat([err[:, :c], err[:, c + 1:]], 1).mean(1, keepdim=True)
-                    share = float(region.mean())
                     epe = float((err * region).sum() / region.sum()) if share > 0 else float("nan")
                     scores.setdefault((way, phase), []).append(
                         [float(met["psnr_t"]), float(met["psnr_l"]),

@@ -26,8 +26,6 @@ import torch
 import torch.nn.functional as F
 
 import hdrnet.models.network as network
-from hdrnet.data.datasets import SyntheticHDRVideoDataset
-from hdrnet.data.synthetic import SceneConfig
 from hdrnet.inference import auto_scale, load_model
 from hdrnet.metrics import hdr_metrics
 from hdrnet.models.inputs import Frames
@@ -46,10 +44,7 @@ def main(argv: list[str] | None = None) -> int:
     torch.set_num_threads(args.threads)
     hw = Q.parse_size(args.size)
     net = load_model(None, 2)
-    ds = SyntheticHDRVideoDataset(
-        args.samples, size=hw, exposures=(-2.0, 1.0),
-        seed=Q.BENCH_SEED + 2000 + (0 if args.motion == "slow" else 500), motion=args.motion,
-        scene=SceneConfig(photo_probability=1.0))
+    ds = Q.window_sets("layers", hw, 2, args.motion, args.samples, 1.0, False, 1.0)[0]
     search = network.refine_flows
     state: dict = {}
 

@@ -17,10 +17,8 @@ import argparse
 
 import numpy as np
 import torch
-from quality import BENCH_SEED, pan_rates
+from quality import window_sets
 
-from hdrnet.data.datasets import PanningHDRVideoDataset
-from hdrnet.data.synthetic import SceneConfig
 from hdrnet.metrics import BRIGHTEST_FRACTION, psnr_l_brightest
 from hdrnet.models.warp import backward_warp
 
@@ -39,11 +37,9 @@ def main() -> None:
     p.add_argument("--samples", type=int, default=8)
     args = p.parse_args()
     hw = (256, 384)
-    seed = BENCH_SEED + 2000 + (0 if args.motion == "slow" else 500)  # quality.py's, 2 exposures
-    ds = PanningHDRVideoDataset(args.samples, hw, (-2.0, 1.0), seed + 100,
-                                pan_range=pan_rates(hw, args.motion),
-                                scene=SceneConfig(photo_probability=1.0), phase=1,
-                                moving_object=True, noise_scale=args.noise_scale)
+    # quality.py's paired pans with an object, 2 exposures: the bright-reference set
+    ds = window_sets("pan_object", hw, 2, args.motion, args.samples, 1.0, True,
+                     args.noise_scale)[1]
     scores: dict[str, list[float]] = {}
     for i in range(args.samples):
         s = ds[i]
