@@ -9,7 +9,7 @@ import torch.nn.functional as F
 from conftest import tiny_net
 from torch import Tensor
 
-from hdrnet.models.alignment import align_homography, best_start
+from hdrnet.models.alignment import align_homography, best_start, robust_costs, smoothed
 from hdrnet.models.global_motion import (
     TRUST_MIN,
     fill_global_motion,
@@ -124,6 +124,41 @@ def test_image_alignment_recovers_a_turning_camera_from_a_rough_start() -> None:
     # the exact answer stays, to float precision
     same = align_homography(src, src, torch.eye(3)[None], weight)
     torch.testing.assert_close(same, torch.eye(3)[None], atol=1e-4, rtol=0)
+
+
+def test_image_alignment_is_not_drawn_to_half_pixel_offsets_on_noisy_frames() -> None:
+    """Bilinear interpolation averages the warped image's noise most at half-pixel offsets, so
+    on a noisy frame (a dark neighbour gained up to a bright reference) a warp a fraction of a
+    pixel off costs less than the true one; both images smoothed alike first, the true motion
+    wins again."""
+    h, w = 96, 128
+    hom = torch.tensor([[[1.0, 0.0, 2.0], [0.0, 1.0, -1.0], [0.0, 0.0, 1.0]]])  # whole pixels
+    clean = _texture(h, w)
+    g = torch.Generator().manual_seed(3)
+    dst = backward_warp(clean, motion_field(inverse_homography(hom), (h, w)))
+    dst = dst + 0.03 * torch.randn(dst.shape, generator=g)  # eight times the reference's noise
+    src = clean + 0.03 / 8 * torch.randn(dst.shape, generator=g)
+    start = hom.clone()
+    start[0, :2, 2] += torch.tensor([0.3, -0.2])  # a start as a fit to a flow gives
+    weight = torch.ones(1, 1, h, w)
+    err = lambda m: float((motion_field(m, (h, w)) - motion_field(hom, (h, w)))  # noqa: E731
+                          [..., 8:-8, 8:-8].norm(dim=1).mean())
+    costs = robust_costs(src, dst, [start, hom], weight, blur=0.0)
+    assert float(costs[0, 1]) > float(costs[0, 0])  # unsmoothed, the true motion costs more
+    assert err(align_homography(src, dst, start, weight, blur=0.0)) > 0.2
+    assert float(robust_costs(src, dst, [start, hom], weight).diff(dim=1)) < 0
+    assert err(align_homography(src, dst, start, weight)) < 0.05
+
+
+def test_smoothing_keeps_flat_images_and_sigma_zero_is_the_image_itself() -> None:
+    flat = torch.full((2, 1, 12, 16), 0.4)
+    torch.testing.assert_close(smoothed(flat, 0.7), flat)
+    x = torch.rand(1, 2, 12, 16, generator=torch.Generator().manual_seed(0))
+    assert smoothed(x, 0.0) is x
+    y = smoothed(x, 1.0)
+    assert y.shape == x.shape and float(y.std()) < float(x.std())
+    # each channel on its own
+    torch.testing.assert_close(y[:, 1:], smoothed(x[:, 1:], 1.0))
 
 
 def test_the_inverse_homography_undoes_the_motion() -> None:
@@ -605,15 +640,16 @@ def test_a_power_of_a_turn_is_the_turn_by_that_fraction() -> None:
     torch.testing.assert_close(homography_power(torch.eye(3)[None], 0.5, size), torch.eye(3)[None])
 
 
-def _clipped_pan(h: int = 96, w: int = 128, angles=(-0.06, 0.06)):
+def _clipped_pan(h: int = 96, w: int = 128, angles=(-0.06, 0.06), level: float = 2.5):
     """A camera turning over a texture (by ``angles`` from the reference to the frames before
-    and after it: at a constant rate by default): the reference (its view) bright enough to
-    clip over most of the frame, and its two darker neighbours, which see it all; linear
-    values (1, 3, h, w), and the true motions ref -> before, ref -> after."""
+    and after it: at a constant rate by default): the reference (its view, ``level`` times the
+    scene) bright enough to clip over most of the frame, and its two darker neighbours (half
+    the scene), which see it all; linear values (1, 3, h, w), and the true motions
+    ref -> before, ref -> after."""
     scene = _texture(h, w).expand(1, 3, h, w)
     homs = [_turning_camera(t, 100.0, ((w - 1) / 2, (h - 1) / 2)) for t in angles]
     a, b = (backward_warp(scene, motion_field(inverse_homography(m), (h, w))) for m in homs)
-    ref = (scene * 2.5).clamp(max=1.0)  # 0.4 and up clips: most of the frame
+    ref = (scene * level).clamp(max=1.0)  # at 2.5, 0.4 and up clips: most of the frame
     return ref, a * 0.5, b * 0.5, homs
 
 
@@ -637,11 +673,12 @@ def test_where_the_reference_clips_the_motion_between_its_neighbours_replaces_wr
     kept = neighbour_pair(ref, a, b, true_a, true_b, 1, gains)
     assert torch.equal(kept[0], true_a) and torch.equal(kept[1], true_b)
     # a camera that speeds up: the neighbours' pair makes them agree, but misplaces
-    # the reference by about 3 px, which its well-exposed part shows; the fits stay
-    ref, a, b, (true_a, true_b) = _clipped_pan(h, w, (-0.03, 0.09))
+    # the reference by about 3 px, which its well-exposed part shows (a reference that
+    # clips from 0.5 up, so that it has some); the fits stay
+    ref, a, b, (true_a, true_b) = _clipped_pan(h, w, (-0.03, 0.09), level=2.0)
     off_b = true_b.clone()
     off_b[0, 0, 2] += 1.0
-    kept = neighbour_pair(ref, a, b, true_a, off_b, 1, gains)
+    kept = neighbour_pair(ref, a, b, true_a, off_b, 1, (torch.tensor([4.0]), torch.tensor([4.0])))
     assert torch.equal(kept[0], true_a) and torch.equal(kept[1], off_b)
     # neighbours one frame before and two after (3 exposures): a third and two thirds of the
     # way, at constant velocity

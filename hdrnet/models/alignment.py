@@ -5,6 +5,13 @@ pyramid, in grid_sample's normalised coordinates (the same at every level), with
 weights of the residual: the forward-additive Lucas-Kanade scheme of image alignment. The
 global motion hypothesis (:mod:`hdrnet.models.global_motion`) refines its flow-fitted
 homographies with it. Nothing here has weights or gradients.
+
+Both images are first smoothed alike (a Gaussian of :data:`ALIGN_BLUR` px). Bilinear
+interpolation averages the warped image's noise by an amount that depends on the sub-pixel
+offset (most at half a pixel), so on noisy frames the cost of a warp falls as its offsets
+approach half a pixel, whatever the motion: on the darker neighbour of a bright reference,
+gained up to it, that bias outweighed the true motion. Smoothed first, the noise the
+interpolation averages is already averaged, and the true motion scores best again.
 """
 
 from __future__ import annotations
@@ -14,7 +21,7 @@ import torch.nn.functional as F
 from torch import Tensor
 
 __all__ = ["align_homography", "best_start", "robust_costs", "ALIGN_LEVELS", "ALIGN_ITERS",
-           "ALIGN_FINE_ITERS", "ALIGN_SCALE"]
+           "ALIGN_FINE_ITERS", "ALIGN_SCALE", "ALIGN_BLUR", "smoothed"]
 
 #: pyramid levels (the image and its halvings), Gauss-Newton rounds per level, and the Cauchy
 #: weights' scale (code units)
@@ -24,18 +31,26 @@ ALIGN_ITERS = 5
 #: done the long way by then)
 ALIGN_FINE_ITERS = 2
 ALIGN_SCALE = 0.03
+#: the Gaussian (standard deviation in the images' px) that smooths both images before they are
+#: compared (module docstring). 2 exposures, 384×256 pans with an object, noise × 0.25, slow,
+#: the 16 fits of the 8 bright-reference windows: without it the true homography cost more than
+#: the flow-fitted start in 5 of them, which then stayed 0.15-1.3 px off; with σ 0.7 / 1.0 / 1.5
+#: it cost less in all 16, and the worst fit was 0.21 / 0.24 / 0.26 px off
+#: (docs/quality_history.md, "The fits' noise bias")
+ALIGN_BLUR = 0.7
 
 
 def align_homography(src: Tensor, dst: Tensor, hom: Tensor, weight: Tensor,
                      levels: int = ALIGN_LEVELS, iters: int = ALIGN_ITERS,
-                     scale: float = ALIGN_SCALE, fine_iters: int = ALIGN_FINE_ITERS) -> Tensor:
+                     scale: float = ALIGN_SCALE, fine_iters: int = ALIGN_FINE_ITERS,
+                     blur: float = ALIGN_BLUR) -> Tensor:
     """Homographies (B, 3, 3) refined so that ``dst`` warped by them matches ``src``: robust
     Gauss-Newton (Cauchy weights of the residual, ``scale``) on the eight parameters, coarse to
     fine over ``levels`` pyramid levels (the images and their halvings, none below 32 px),
     from ``hom`` (``iters`` rounds per level, ``fine_iters`` on the finest). Each row keeps
     the refinement only where its robust cost at full resolution, over the pixels both keep
-    inside the frame, is lower. The images' sums run in float32, the 8x8 solves and the
-    homographies in float64.
+    inside the frame, is lower. Both images are smoothed first (a Gaussian of ``blur`` px; 0:
+    not). The images' sums run in float32, the 8x8 solves and the homographies in float64.
 
     Args:
         src, dst: (B, 1, h, w) images in one photometric domain (e.g. exposure-matched codes).
@@ -49,7 +64,8 @@ def align_homography(src: Tensor, dst: Tensor, hom: Tensor, weight: Tensor,
         norm = _normalising(h, w, src.device)
         start = norm @ hom.double() @ torch.linalg.inv(norm)
         start = start / start[:, 2:, 2:]
-        pyramid = [(src.float(), dst.float(), weight.float())]
+        pyramid = [(smoothed(src.float(), blur), smoothed(dst.float(), blur),
+                    _inner(weight.float(), blur))]
         while len(pyramid) < levels and min(pyramid[-1][0].shape[-2:]) >= 32:
             pyramid.append(tuple(F.avg_pool2d(x, 2, ceil_mode=True) for x in pyramid[-1]))
         hn, eye = start, torch.eye(8, **kw)
@@ -83,12 +99,12 @@ def align_homography(src: Tensor, dst: Tensor, hom: Tensor, weight: Tensor,
 
 
 def best_start(src: Tensor, dst: Tensor, candidates: list[Tensor], weight: Tensor,
-               scale: float = ALIGN_SCALE, margin: float = 0.0) -> Tensor:
+               scale: float = ALIGN_SCALE, margin: float = 0.0, blur: float = ALIGN_BLUR) -> Tensor:
     """Of several starting homographies (each (B, 3, 3), pixels of ``src`` to ``dst``), per
     row the one whose warp of ``dst`` matches ``src`` best: the lowest :func:`robust_costs`.
     The others must beat the first candidate's cost by the fraction ``margin``. The images as
     for :func:`align_homography`."""
-    costs = robust_costs(src, dst, candidates, weight, scale)
+    costs = robust_costs(src, dst, candidates, weight, scale, blur)
     costs[:, 1:] = costs[:, 1:] / (1.0 - margin)
     pick = costs.argmin(1)  # ties: the first
     stacked = torch.stack([c.to(candidates[0].dtype) for c in candidates], 1)
@@ -96,16 +112,17 @@ def best_start(src: Tensor, dst: Tensor, candidates: list[Tensor], weight: Tenso
 
 
 def robust_costs(src: Tensor, dst: Tensor, candidates: list[Tensor], weight: Tensor,
-                 scale: float = ALIGN_SCALE) -> Tensor:
+                 scale: float = ALIGN_SCALE, blur: float = ALIGN_BLUR) -> Tensor:
     """(B, C) float64: the robust cost (Cauchy, ``scale``) of each candidate homography's warp
     of ``dst`` against ``src``, over the pixels of ``weight`` that every candidate keeps inside
-    the frame, so that all are scored on the same pixels (inf where not finite). The images and
-    homographies as for :func:`best_start`."""
+    the frame, so that all are scored on the same pixels (inf where not finite), both images
+    smoothed alike first (:func:`smoothed`, ``blur``). The images and homographies as for
+    :func:`best_start`."""
     with torch.no_grad(), torch.autocast(src.device.type, enabled=False):
         _, _, h, w = src.shape
         norm = _normalising(h, w, src.device)
-        s, d = src.float(), dst.float()
-        residuals, counted = [], weight.float().flatten(1).double()
+        s, d = smoothed(src.float(), blur), smoothed(dst.float(), blur)
+        residuals, counted = [], _inner(weight.float(), blur).flatten(1).double()
         for hom in candidates:
             hn = norm @ hom.double() @ torch.linalg.inv(norm)
             r, inside, _ = _photometric(hn / hn[:, 2:, 2:], s, d)
@@ -114,6 +131,37 @@ def robust_costs(src: Tensor, dst: Tensor, candidates: list[Tensor], weight: Ten
         costs = torch.stack([(counted * torch.log1p((r / scale) ** 2)).sum(1)
                              for r in residuals], 1)  # [B, C]
         return torch.where(torch.isfinite(costs), costs, torch.inf)
+
+
+def smoothed(x: Tensor, sigma: float) -> Tensor:
+    """(B, C, h, w) images smoothed by a separable Gaussian of standard deviation ``sigma`` px
+    (taps to 3 sigma, edges replicated); ``sigma`` 0: ``x`` itself."""
+    if sigma <= 0:
+        return x
+    r = _taps(sigma)
+    t = torch.arange(-r, r + 1, dtype=x.dtype, device=x.device)
+    k = torch.exp(-0.5 * (t / sigma) ** 2)
+    k = (k / k.sum()).view(1, 1, 1, -1).expand(x.shape[1], 1, 1, -1)
+    x = F.pad(x, (r, r, r, r), mode="replicate")
+    x = F.conv2d(x, k, groups=x.shape[1])
+    return F.conv2d(x, k.transpose(-1, -2), groups=x.shape[1])
+
+
+def _taps(sigma: float) -> int:
+    """The radius (px) of :func:`smoothed`'s Gaussian."""
+    return max(1, int(3.0 * sigma + 0.5))
+
+
+def _inner(weight: Tensor, sigma: float) -> Tensor:
+    """``weight`` (B, 1, h, w) without the pixels within :func:`smoothed`'s radius of the
+    frame's edges, whose smoothed values are made of replicated edge pixels that do not move
+    with a warp; unchanged for ``sigma`` 0."""
+    if sigma <= 0:
+        return weight
+    r = _taps(sigma)
+    out = torch.zeros_like(weight)
+    out[..., r:-r, r:-r] = weight[..., r:-r, r:-r]
+    return out
 
 
 def _normalising(h: int, w: int, device: torch.device) -> Tensor:

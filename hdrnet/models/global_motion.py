@@ -11,17 +11,17 @@ over the whole frame, before any tiling).
 
 The two darker neighbours of the missing exposure decide between the hypotheses, as the unseen
 fill's agreement test does: they share one exposure and see what the reference cannot, and the
-right pair of flows makes them agree once warped onto the reference. The fitted pair replaces
+right pair of flows makes them agree once warped onto the reference (smoothed alike first, as
+in the image alignment, so that noise does not favour sub-pixel offsets). The fitted pair replaces
 the reference's own flows where the reference is clipped and the warped neighbours agree
 better by :data:`MARGIN`, agree well in absolute terms (:data:`AGREE_MAX`), and both warps stay
 inside the frame. The neighbours' backward flows at the same pixels become the homography's
 exact inverse, so the occlusion test passes there.
 
 A fit to a flow inherits the flow's errors, and at fast motion these are many (the turning
-camera's projective terms especially, which only the frame's far sides pin down). So each fit
-is then refined on the images themselves (:func:`~hdrnet.models.alignment.align_homography`:
-robust Gauss-Newton on the exposure-matched luminance of the reference and the neighbour,
-coarse to fine, where the reference is well exposed), as image registration does.
+camera's projective terms especially, which only the frame's far sides pin down). So each fit is
+then refined on the images (:func:`~hdrnet.models.alignment.align_homography`: robust
+Gauss-Newton on the exposure-matched luminance, coarse to fine, where the reference is well exposed).
 
 A reference mostly clipped, or with an object moving on its own over its well-exposed part,
 leaves the fits little to go on; the neighbours see the whole frame, and the motion between
@@ -55,7 +55,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
-from hdrnet.models.alignment import align_homography, best_start, robust_costs
+from hdrnet.models.alignment import ALIGN_BLUR, align_homography, best_start, robust_costs, smoothed
 from hdrnet.models.homography import (
     _at_least_float32,
     _on_grid,
@@ -376,8 +376,8 @@ def _agreement(small: tuple[Tensor, Tensor, Tensor], own: tuple[Tensor, Tensor],
     each fitted warp leaves the frame; all (B, 1, h, w). ``small``: the reference and the two
     neighbours there (linear); ``own``, ``fits``: flows ref->a, ref->b there."""
     small_ref, small_a, small_b = small
-    code_a = CANONICAL.forward(small_a.clamp(0.0, 1.0))
-    code_b = CANONICAL.forward(small_b.clamp(0.0, 1.0))
+    code_a = smoothed(CANONICAL.forward(small_a.clamp(0.0, 1.0)), ALIGN_BLUR)
+    code_b = smoothed(CANONICAL.forward(small_b.clamp(0.0, 1.0)), ALIGN_BLUR)
     own_err = box_difference(backward_warp(code_a, own[0]), backward_warp(code_b, own[1]))
     fit_err = box_difference(backward_warp(code_a, fits[0]), backward_warp(code_b, fits[1]))
     clipped = unseen_mask(small_ref, torch.ones(small_ref.shape[0], dtype=small_ref.dtype,
