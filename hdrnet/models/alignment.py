@@ -31,12 +31,15 @@ ALIGN_ITERS = 5
 #: done the long way by then)
 ALIGN_FINE_ITERS = 2
 ALIGN_SCALE = 0.03
-#: the Gaussian (standard deviation in the images' px) that smooths both images before they are
-#: compared (module docstring). 2 exposures, 384×256 pans with an object, noise × 0.25, slow,
-#: the 16 fits of the 8 bright-reference windows: without it the true homography cost more than
-#: the flow-fitted start in 5 of them, which then stayed 0.15-1.3 px off; with σ 0.7 / 1.0 / 1.5
-#: it cost less in all 16, and the worst fit was 0.21 / 0.24 / 0.26 px off
-#: (docs/quality_history.md, "The fits' noise bias")
+#: the Gaussian (standard deviation in px) that smooths both images before they are compared
+#: (module docstring), on images at the frame's resolution; on a flow grid of g frame px, whose
+#: area-downsampling has already averaged g² pixels' noise, the global motion uses ALIGN_BLUR / g.
+#: 2 exposures, 384×256 pans with an object, noise × 0.25, slow, the 16 fits of the 8
+#: bright-reference windows: without it the true homography cost more than the flow-fitted start
+#: in 5 of them, which then stayed 0.15-1.3 px off; with σ 0.7 / 1.0 / 1.5 it cost less in all
+#: 16, and the worst fit was 0.21 / 0.24 / 0.26 px off. At 1080p (g = 4) σ 0.7 on the grid cost
+#: 0.26 dB PSNR-L (6 layered windows, slow), 0.35 and 0.175 nothing (docs/quality_history.md,
+#: "The fits' noise bias")
 ALIGN_BLUR = 0.7
 
 

@@ -240,7 +240,7 @@ def fit_motions(ref: Tensor, ref_to: list[Tensor], grid: int = 1,
                 fit_homography(f[..., ::step, ::step][..., :weight.shape[-2], :weight.shape[-1]],
                                weight, step, FIT_SCALE * grid) for i, f in enumerate(ref_to)]
         if frames is not None:
-            src = _luma_code(lo)
+            src, blur = _luma_code(lo), ALIGN_BLUR / grid
             well = ((clipped < FIT_CLIPPED_MAX) & (src > ALIGN_DARK)).to(lo.dtype)
             order = list(range(len(frames)))
             if offsets is not None:  # nearest first: the far frames' starts use them
@@ -251,16 +251,16 @@ def fit_motions(ref: Tensor, ref_to: list[Tensor], grid: int = 1,
                 there = small[1 + i] if small is not None else downsampled((frames[i],), grid)[0]
                 dst = _luma_code(there * gains[:, i].view(-1, 1, 1, 1))
                 mask = well * (1.0 - unseen_mask(there, ones))
-                aligned = align_homography(src, dst, _on_grid(homs[i], grid), mask)
+                aligned = align_homography(src, dst, _on_grid(homs[i], grid), mask, blur=blur)
                 continued = (constant_velocity(homs, offsets, i)
                              if offsets is not None and abs(offsets[i]) >= 2 else [])
                 if continued:  # aligned again from a continued motion that matches better
                     best = best_start(src, dst, [aligned] + [_on_grid(h, grid) for h in continued],
-                                      mask, margin=CONTINUE_MARGIN)
+                                      mask, margin=CONTINUE_MARGIN, blur=blur)
                     redo = (best != aligned).flatten(1).any(1)  # [B]
                     if bool(redo.any()):
                         aligned = torch.where(redo[:, None, None],
-                                              align_homography(src, dst, best, mask), aligned)
+                                              align_homography(src, dst, best, mask, blur=blur), aligned)
                 homs[i] = _on_grid(aligned, grid, inverse=True)
         return torch.stack(homs, 1)
 
@@ -284,18 +284,18 @@ def neighbour_pair(ref: Tensor, lin_a: Tensor, lin_b: Tensor, motion_a: Tensor,
     ratios to the reference."""
     with torch.no_grad():
         ones = torch.ones(ref.shape[0], dtype=ref.dtype, device=ref.device)
-        src, dst = _luma_code(lin_a), _luma_code(lin_b)
+        src, dst, blur = _luma_code(lin_a), _luma_code(lin_b), ALIGN_BLUR / grid
         weight = (((unseen_mask(lin_a, ones) < FIT_CLIPPED_MAX) & (src > ALIGN_DARK)).to(src.dtype)
                   * (1.0 - unseen_mask(lin_b, ones)))
         start = _on_grid(motion_b @ inverse_homography(motion_a), grid)
-        a_to_b = _on_grid(align_homography(src, dst, start, weight), grid, inverse=True)
+        a_to_b = _on_grid(align_homography(src, dst, start, weight, blur=blur), grid, inverse=True)
         (d_a, d_b), size, fits = offsets, (ref.shape[-2] * grid, ref.shape[-1] * grid), (motion_a, motion_b)
         pair = (inverse_homography(homography_power(a_to_b, -d_a / (d_b - d_a), size)),
                 homography_power(a_to_b, d_b / (d_b - d_a), size))
         small = tuple(ref.shape[-2:])
         old_err, new_err, clipped, oof_a, oof_b = _agreement((ref, lin_a, lin_b), *(
             tuple(motion_field(_on_grid(m, grid), small).to(ref.dtype) for m in ms)
-            for ms in (fits, pair)))
+            for ms in (fits, pair)), blur=blur)
         seen = ((clipped > 0.5) & (oof_a < 0.5) & (oof_b < 0.5)).to(ref.dtype)
         old_sum, new_sum = (old_err * seen).flatten(1).sum(1), (new_err * seen).flatten(1).sum(1)
         pick = new_sum < (1.0 - NEIGHBOUR_MARGIN) * old_sum  # [B]; nothing seen: the fits stay
@@ -304,7 +304,7 @@ def neighbour_pair(ref: Tensor, lin_a: Tensor, lin_b: Tensor, motion_a: Tensor,
         for lin, gain, old, new in zip((lin_a, lin_b), gains, fits, pair):
             costs = robust_costs(ref_code, _luma_code(lin * gain.view(-1, 1, 1, 1)),
                                  [_on_grid(old, grid), _on_grid(new, grid)],
-                                 well * (1.0 - unseen_mask(lin, ones)))
+                                 well * (1.0 - unseen_mask(lin, ones)), blur=blur)
             pick = pick & (costs[:, 1] <= (1.0 + NEIGHBOUR_MARGIN) * costs[:, 0])
         return tuple(torch.where(pick[:, None, None], new.to(old.dtype), old)
                      for old, new in zip(fits, pair))
@@ -370,14 +370,14 @@ def with_global_candidate(imgs: Tensor, flow: Tensor) -> Tensor:
 
 
 def _agreement(small: tuple[Tensor, Tensor, Tensor], own: tuple[Tensor, Tensor],
-               fits: tuple[Tensor, Tensor]) -> tuple[Tensor, ...]:
+               fits: tuple[Tensor, Tensor], blur: float) -> tuple[Tensor, ...]:
     """On the flow grid: how well the two neighbours agree warped by the own flows and by the
     fitted fields (box-averaged code differences), the reference's clipped mask, and where
     each fitted warp leaves the frame; all (B, 1, h, w). ``small``: the reference and the two
     neighbours there (linear); ``own``, ``fits``: flows ref->a, ref->b there."""
     small_ref, small_a, small_b = small
-    code_a = smoothed(CANONICAL.forward(small_a.clamp(0.0, 1.0)), ALIGN_BLUR)
-    code_b = smoothed(CANONICAL.forward(small_b.clamp(0.0, 1.0)), ALIGN_BLUR)
+    code_a = smoothed(CANONICAL.forward(small_a.clamp(0.0, 1.0)), blur)
+    code_b = smoothed(CANONICAL.forward(small_b.clamp(0.0, 1.0)), blur)
     own_err = box_difference(backward_warp(code_a, own[0]), backward_warp(code_b, own[1]))
     fit_err = box_difference(backward_warp(code_a, fits[0]), backward_warp(code_b, fits[1]))
     clipped = unseen_mask(small_ref, torch.ones(small_ref.shape[0], dtype=small_ref.dtype,
@@ -417,7 +417,7 @@ def motion_trust(ref: Tensor, lin_a: Tensor, lin_b: Tensor, own: tuple[Tensor, T
                      for m in (motion_a, motion_b))
         own_err, fit_err, clipped, oof_a, oof_b = _agreement(
             small_images or downsampled((ref, lin_a, lin_b), scale), _grid_fields(own, small),
-            fits)
+            fits, ALIGN_BLUR / scale)
         seen = (clipped > 0.5) & (oof_a < 0.5) & (oof_b < 0.5)
         ok = seen & (fit_err <= own_err + tolerance) & (fit_err < AGREE_MAX)
         return ok.flatten(1).sum(1).to(ref.dtype) / seen.flatten(1).sum(1).clamp_min(1)
@@ -465,7 +465,7 @@ def fill_global_motion(ref: Tensor, lin_a: Tensor, lin_b: Tensor, flows: tuple[T
     ga, gb = motion_field(motion_a, size).to(fa.dtype), motion_field(motion_b, size).to(fa.dtype)
     with torch.no_grad():
         fits, own = _grid_fields((ga, gb), small), _grid_fields((fa, fb), small)
-        own_err, fit_err, clipped, oof_a, oof_b = _agreement(small_images, own, fits)
+        own_err, fit_err, clipped, oof_a, oof_b = _agreement(small_images, own, fits, ALIGN_BLUR / scale)
         # tested: both warps inside the frame, the neighbours agree well and better (by MARGIN);
         # in a frame whose fits earned trust (adjacent neighbours), at least as well within
         # TRUST_TOLERANCE: the trust's own test, where the own flows are a fraction of a px off
