@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import torch
 import torch.nn.functional as F
+from kornia.filters import gaussian_blur2d
 from torch import Tensor
 
 __all__ = ["align_homography", "best_start", "robust_costs", "ALIGN_LEVELS", "ALIGN_ITERS",
@@ -137,17 +138,12 @@ def robust_costs(src: Tensor, dst: Tensor, candidates: list[Tensor], weight: Ten
 
 
 def smoothed(x: Tensor, sigma: float) -> Tensor:
-    """(B, C, h, w) images smoothed by a separable Gaussian of standard deviation ``sigma`` px
-    (taps to 3 sigma, edges replicated); ``sigma`` 0: ``x`` itself."""
+    """(B, C, h, w) images smoothed by kornia's separable Gaussian of standard deviation
+    ``sigma`` px (taps to 3 sigma, edges replicated); ``sigma`` 0: ``x`` itself."""
     if sigma <= 0:
         return x
-    r = _taps(sigma)
-    t = torch.arange(-r, r + 1, dtype=x.dtype, device=x.device)
-    k = torch.exp(-0.5 * (t / sigma) ** 2)
-    k = (k / k.sum()).view(1, 1, 1, -1).expand(x.shape[1], 1, 1, -1)
-    x = F.pad(x, (r, r, r, r), mode="replicate")
-    x = F.conv2d(x, k, groups=x.shape[1])
-    return F.conv2d(x, k.transpose(-1, -2), groups=x.shape[1])
+    side = 2 * _taps(sigma) + 1
+    return gaussian_blur2d(x, (side, side), (sigma, sigma), border_type="replicate")
 
 
 def _taps(sigma: float) -> int:
