@@ -8,9 +8,9 @@ does) with timers wrapped around the graph's stages, and prints, per reference e
 mean seconds per frame of the whole frame and of each stage. Stages nest (``pair_flows``
 contains ``_flow_pyramid``, ``select_flows``, ``refine_flows`` and ``refine_on_finer_grid``;
 ``reconstruct`` contains the rest, ``merge_candidates`` the noise filter
-``denoise_merged``; ``window_motions`` contains ``align_homography``, which
-``neighbour_pair`` also calls), so the rows do not add up to the frame. The first frame
-(warm-up) is left out.
+``denoise_merged``; ``window_fits`` contains ``window_motions`` and ``fit_brighter_flows``,
+both of which call ``align_homography``, as ``neighbour_pair`` does), so the rows do not add
+up to the frame. The first frame (warm-up) is left out.
 """
 
 from __future__ import annotations
@@ -58,6 +58,7 @@ def main() -> None:
     for name in ("warp_with_mask", "fill_occlusions", "select_flows", "refine_flows",
                  "refine_on_finer_grid",
                  "unseen_fields", "fill_unseen", "fill_global_motion", "with_global_candidate",
+                 "window_motions", "fit_brighter_flows",
                  "clipped_weight", "sharpen_clipped"):
         timed(network, name)
     import hdrnet.models.global_motion as global_motion
@@ -67,8 +68,7 @@ def main() -> None:
     timed(candidates, "mean_where_clipped")
     timed(candidates, "denoise_merged")  # the noise filter, at the end of the merge
     net = rec.net
-    for name in ("pair_flows", "_flow_pyramid", "merge_candidates", "reconstruct",
-                 "window_motions"):
+    for name in ("pair_flows", "_flow_pyramid", "merge_candidates", "reconstruct", "window_fits"):
         timed(net, name)
     timed(net.refine, "forward", "refine head")
     timed(net.merge, "forward", "merge head")

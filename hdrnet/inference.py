@@ -273,20 +273,16 @@ class Reconstructor:
                     between = torch.stack([torch.stack([
                         self.net.flow_to_frame(f, size, flow_scale) for f in self._between_flows(
                             a, b, frame_cache, flow_cache, flow_scale)], 1) for a, b in groups], 1)
-                # the global motion hypothesis's fits, over the whole frame (before any
-                # tiling), needed only where some neighbour is darker than the reference
+                # the global motion fits, over the whole frame (before any tiling)
                 window_ev = torch.stack([frame_cache[i].ev[0] for i in idx])[None]
-                motion = trust = None
-                if self.net.fits_motion() and any(evs[i] < evs[n] for i in idx):
-                    motion, trust = self.net.window_motions(
-                        [frame_cache[i].lin for i in idx], window_ev, [f for f, _ in flows],
-                        scale)
+                ref_to, motion, trust = self.net.window_fits(
+                    [frame_cache[i].lin for i in idx], window_ev, [f for f, _ in flows], scale,
+                    self.ablation)
                 # kept per frame: a tile stacks only its crops, no full-size window copy
                 window = Frames(tuple(frame_cache[i].ldr for i in idx),
                                 tuple(frame_cache[i].lin for i in idx), window_ev)
-                hdr = self.net(window, Flows(tuple(f for f, _ in flows),
-                                             tuple(b for _, b in flows), between, motion,
-                                             trust),
+                hdr = self.net(window, Flows(tuple(ref_to), tuple(b for _, b in flows),
+                                             between, motion, trust),
                                scales=scale, tile=self._tile(h, w), intermediates=False,
                                ablation=self.ablation)["hdr"]
             yield n, hdr[0].float().cpu()

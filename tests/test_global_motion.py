@@ -372,7 +372,7 @@ def test_tiles_see_the_whole_frames_motion(one_thread) -> None:
     ldr = get_response("srgb").forward(lin.clamp(0, 1))
     ev = torch.tensor([[-2.0, 1.0, -2.0]])
     zero = torch.zeros_like(flow_a)
-    motion, trust = net.window_motions(list(lin.unbind(1)), ev, [own[0], zero, own[1]])
+    _, motion, trust = net.window_fits(list(lin.unbind(1)), ev, [own[0], zero, own[1]])
     assert trust.shape == (1, 1) and float(trust) >= TRUST_MIN
     flows = Flows(torch.stack([own[0], zero, own[1]], 1), torch.stack([own[2], zero, own[3]], 1),
                   None, motion, trust)

@@ -18,6 +18,7 @@ from torch import Tensor, nn
 
 from hdrnet.cycle import frames_per_sample, group_offsets
 from hdrnet.models import unseen
+from hdrnet.models.brighter_fits import fit_brighter_flows
 from hdrnet.models.candidates import merge_candidates
 from hdrnet.models.flow_net import MultiExposureFlowNet
 from hdrnet.models.global_motion import fill_global_motion, window_motions, with_global_candidate
@@ -76,8 +77,9 @@ class HDRNet(nn.Module):
             densify it (:func:`hdrnet.models.hypotheses.refine_flows`); no parameters.
         global_motion: homographies fitted to the flows as hypotheses (:mod:`hdrnet.models.global_motion`):
             after the local search, a pair's flow takes its own fit where that matches better;
-            where a bright reference is clipped, each of its flows takes its fit over the
-            whole frame where the two darker neighbours agree better with it; no parameters.
+            where a bright reference clips, its flows take their fits over the whole frame where
+            the two darker neighbours agree better with them; a reference's flows to brighter
+            neighbours take theirs where those match nearly as well (:mod:`~hdrnet.models.brighter_fits`).
 
     These are the network's configuration (saved with its weights); a call switches parts off
     for itself with ``forward(..., ablation=Ablation(...))``, the learned merge and the sharp
@@ -188,9 +190,8 @@ class HDRNet(nn.Module):
             ablation: ``coarse_hypothesis=False`` runs the CNN at one resolution only,
                 ``local_search=False`` keeps its flow as it is.
             images: the pair's :meth:`flow_image` at this ``flow_scale`` (``finer`` if
-                :meth:`refines_finer`), if already made (then ``lin_*``, ``ldr_*`` give the size).
-            on_grid: the flows on the grid they end on (the finer one if it ran), for
-                :meth:`flow_to_frame` later (a stream caches them there, not at full size).
+                :meth:`refines_finer`), if made (then ``lin_*``, ``ldr_*`` give the size).
+            on_grid: the flows on the grid they end on, for :meth:`flow_to_frame` (a stream caches them).
             rounds: the local search's rounds before any densification (default its own).
 
         Returns:
@@ -254,16 +255,23 @@ class HDRNet(nn.Module):
         """Whether the unseen fill runs (configured, on, flow grid <= UNSEEN_FILL_MAX_SCALE)."""
         return self.unseen_fill and ablation.unseen_fill and flow_scale <= unseen.UNSEEN_FILL_MAX_SCALE
 
-    def fits_motion(self, ablation: Ablation = FULL) -> bool:
-        """Whether the global motion hypothesis runs (configured and not switched off)."""
+    def fits_motion(self, ablation: Ablation = FULL) -> bool:  # configured and not switched off
         return self.global_motion and ablation.global_motion
 
-    def window_motions(self, lin: list[Tensor], ev: Tensor, ref_to: list[Tensor],
-                       scales: Scales = NATIVE, ablation: Ablation = FULL) -> tuple[Tensor, Tensor]:
-        """:func:`hdrnet.models.global_motion.window_motions` of a window's N frames ``lin``
-        (B, 3, H, W), ``ev`` (B, N) and reference flows ``ref_to`` (its own, zero, included)."""
-        return window_motions(lin, ev, ref_to, self.flow_scale * scales.flow,
-                              self.group_frames(len(lin)), neighbour_motion=ablation.neighbour_motion)
+    def window_fits(self, lin: list[Tensor], ev: Tensor, ref_to: list[Tensor], scales: Scales = NATIVE,
+                    ablation: Ablation = FULL) -> tuple[list[Tensor], Tensor | None, Tensor | None]:
+        """Frames ``lin`` (B, 3, H, W), ``ev`` (B, N), reference flows ``ref_to`` (its own, zero,
+        included) -> the flows, those to brighter neighbours with their fits (:func:`fit_brighter_flows`),
+        and :func:`window_motions` where a neighbour is darker (else None, None)."""
+        if not self.fits_motion(ablation):
+            return list(ref_to), None, None
+        grid, c = self.flow_scale * scales.flow, len(lin) // 2
+        motion, trust = (window_motions(lin, ev, ref_to, grid, self.group_frames(len(lin)),
+                                        neighbour_motion=ablation.neighbour_motion)
+                         if bool((ev < ev[:, c:c + 1]).any()) else (None, None))
+        if ablation.brighter_fits:
+            ref_to = fit_brighter_flows(lin, ev, ref_to, grid)
+        return list(ref_to), motion, trust
 
     # ------------------------------------------------------------------ graph
     def forward(self, frames: Frames, flows: Flows | None = None, *, scales: Scales = NATIVE,
@@ -340,22 +348,14 @@ class HDRNet(nn.Module):
         if self.fills_unseen(ablation, flow_scale):
             ia, ib = self.group_frames(n)
             k = len(ia)
-
-            def grp(x: Tensor, idx: list[int]) -> Tensor:
-                return x[:, idx].transpose(0, 1).reshape(k * b, *x.shape[2:])
-            ab, ba = self.between_flows(*(grp(x, ia) for x in (lin, ev, ldr)),
-                                        *(grp(x, ib) for x in (lin, ev, ldr)),
+            ab, ba = self.between_flows(*(window_group(x, ia) for x in (lin, ev, ldr)),
+                                        *(window_group(x, ib) for x in (lin, ev, ldr)),
                                         flow_scale=flow_scale, ablation=ablation)
             # [kB, 2, H, W] x 2 -> [B, k, 2 (a->b, b->a), 2, H, W]
-            between = torch.stack([ab.reshape(k, b, 2, *ldr.shape[-2:]),
-                                   ba.reshape(k, b, 2, *ldr.shape[-2:])], 2).transpose(0, 1)
-        ref_to = neighbours_to_window(f_src_to, m, b)
-        # the global motion fits, needed only where a neighbour is darker (as the stream does)
-        darker = bool((ev[:, others] < ev[:, c:c + 1]).any())
-        motion, trust = (self.window_motions(list(lin.unbind(1)), ev, list(ref_to.unbind(1)),
-                                             scales, ablation)
-                         if self.fits_motion(ablation) and darker else (None, None))
-        flows = Flows(ref_to, neighbours_to_window(f_to_src, m, b), between, motion, trust)
+            between = torch.stack([f.reshape(k, b, 2, *ldr.shape[-2:]) for f in (ab, ba)], 2).transpose(0, 1)
+        ref_to, motion, trust = self.window_fits(list(lin.unbind(1)), ev, list(
+            neighbours_to_window(f_src_to, m, b).unbind(1)), scales, ablation)
+        flows = Flows(torch.stack(ref_to, 1), neighbours_to_window(f_to_src, m, b), between, motion, trust)
         return flows, {} if not levels else {  # rows: ref->neighbours, then neighbours->ref
             "flow_levels_ref_to": [neighbours_to_window(lv[: m * b], m, b) for lv in pyramid],
             "flow_levels_to_ref": [neighbours_to_window(lv[m * b:], m, b) for lv in pyramid],
