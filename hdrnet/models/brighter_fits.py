@@ -52,6 +52,11 @@ __all__ = ["fit_brighter_flows", "BRIGHTER_TOLERANCE"]
 BRIGHTER_TOLERANCE = 0.1
 
 
+def _code(lin: Tensor) -> Tensor:
+    """Linear values -> canonical codes, clipped."""
+    return CANONICAL.forward(lin.clamp(0.0, 1.0))
+
+
 def fit_brighter_flows(lin: list[Tensor], ev: Tensor, ref_to: list[Tensor], grid: int,
                        tolerance: float = BRIGHTER_TOLERANCE) -> list[Tensor]:
     """A window's reference flows, those to brighter adjacent frames replaced by their global
@@ -75,13 +80,16 @@ def fit_brighter_flows(lin: list[Tensor], ev: Tensor, ref_to: list[Tensor], grid
     c = len(lin) // 2
     brighter = ev > ev[:, c:c + 1]  # (B, N)
     out = list(ref_to)
-    for i in [i for i in (c - 1, c + 1) if bool(brighter[:, i].any())]:  # adjacent frames only
+    todo = [i for i in (c - 1, c + 1) if bool(brighter[:, i].any())]  # adjacent frames only
+    small_ref = downsampled((lin[c].detach().float(),), grid)[0] if todo else None
+    for i in todo:
         with torch.no_grad():
             # both frames at the brighter one's exposure (the reference gained up and clipped),
-            # coded at full resolution and then averaged onto the grid, as the flow CNN sees them
+            # averaged onto the grid and then coded (a third of the time of coding the frames
+            # at full resolution first, as the flow CNN's inputs are)
             up = torch.exp2(ev[:, i] - ev[:, c]).clamp_min(1.0).view(-1, 1, 1, 1).float()
-            src, dst = downsampled((CANONICAL.forward((lin[c].float() * up).clamp(0.0, 1.0)),
-                                    CANONICAL.forward(lin[i].float().clamp(0.0, 1.0))), grid)
+            src = _code(small_ref * up)
+            dst = _code(downsampled((lin[i].detach().float(),), grid)[0])
             hw, size = tuple(src.shape[-2:]), tuple(lin[c].shape[-2:])
             own = resize_flow(ref_to[i].detach().float(), hw)
             samples = own[..., ::FIT_STEP, ::FIT_STEP]
