@@ -208,8 +208,8 @@ class Ablation:
         neighbour_motion: those fits give way to the motion between a missing exposure's two
             neighbours, divided at the reference, where it fits clearly better
             (:func:`hdrnet.models.global_motion.neighbour_pair`).
-        brighter_fits: the reference's flows to brighter neighbours take their fits wherever
-            those match nearly as well (:mod:`hdrnet.models.brighter_fits`).
+        brighter_fits: the reference's flows to brighter adjacent frames take their fits
+            wherever those match nearly as well (:mod:`hdrnet.models.brighter_fits`).
         sharp_warp: where a bright reference is clipped, its darker neighbours are warped
             bicubically (off: bilinearly everywhere, as the network was trained): see
             :mod:`hdrnet.models.sharp`.

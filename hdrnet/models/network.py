@@ -79,7 +79,7 @@ class HDRNet(nn.Module):
             after the local search, a pair's flow takes its own fit where that matches better;
             where a bright reference clips, its flows take their fits over the whole frame where
             the two darker neighbours agree better with them; a reference's flows to brighter
-            neighbours take theirs where those match nearly as well (:mod:`~hdrnet.models.brighter_fits`).
+            adjacent frames take theirs where they match nearly as well (:mod:`~hdrnet.models.brighter_fits`).
 
     These are the network's configuration (saved with its weights); a call switches parts off
     for itself with ``forward(..., ablation=Ablation(...))``, the learned merge and the sharp
